@@ -1,0 +1,27 @@
+# The emulated actuator and its graph: ROS 2 parameter file (ros2 run ... --ros-args --params-file).
+# One schema: dvsa_sim.model.ActuatorParams (physics) and the nodes' declared parameters.
+# The paper prints no numbers; these are the assumed true values (see DESIGN.md, "The model").
+/**:
+  ros__parameters:
+    # Physical model, read by the plant (truth) and by the controllers (nominal estimates, unless
+    # an identified parameter file from the identifier is loaded after this one).
+    gear_ratio: 4.0          # N, planetary stages [-]
+    k0: 7.16                 # smallest spring [N*m/rad]; 7*K0*N gives 35 N*m at 10 deg
+    motor_inertia: 0.005     # I_m [kg*m^2]
+    load_inertia: 0.02       # I_L [kg*m^2]
+    motor_damping: 0.05      # B_m [N*m*s/rad]
+    load_damping: 0.1        # B_L [N*m*s/rad]
+    torque_limit: 35.0       # saturation of T_in and T_ext [N*m]
+    backlash: 0.0            # dead-zone half-width [rad]; 0 = linear, exact ZOH stepping
+/**/plant:
+  ros__parameters:
+    mode: realtime           # realtime | lockstep
+    dt: 0.001                # step [s] (1 kHz)
+    initial_bits: 0          # clutches engaged at start until clutch_state says otherwise
+    command_timeout: 0.05    # a command older than this [s, graph time] is replaced by zero torque
+    lockstep_timeout: 1.0    # lockstep: wall seconds to wait for a command before saying so
+    max_catch_up: 200        # realtime: late steps run back-to-back at most; beyond, time is skipped
+    backlash_substeps: 20
+/**/clutch_manager:
+  ros__parameters:
+    initial_bits: 0

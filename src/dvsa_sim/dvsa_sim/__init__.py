@@ -1,0 +1,1 @@
+"""dvsa_sim: the emulated discrete variable stiffness actuator (plant, clutch manager)."""

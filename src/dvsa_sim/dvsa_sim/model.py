@@ -1,0 +1,165 @@
+"""The DVSA's equations (paper eqs. 1-8): the one place every package takes them from.
+
+State ``q = [theta_m, dtheta_m, theta_L, dtheta_L]`` [rad, rad/s], input ``u = [T_in, T_ext]`` [N*m].
+Spring n (n = 0, 1, 2) has stiffness ``2**n * K0`` and is engaged when bit n of ``bits`` is set;
+it stores its rest deflection ``phi_n`` (eq. 3) so that engaging it never makes the torque jump.
+
+Pure: numpy and scipy only, no ROS.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Sequence
+
+import numpy as np
+from scipy.linalg import expm
+
+from .errors import ConfigError, InvalidBitsError, UnknownJointError
+
+N_SPRINGS = 3
+MAX_BITS = 2**N_SPRINGS - 1
+JOINTS = ("motor", "load")
+CLAMP_CHOICES = ("motor", "load", "none")
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    """Physical parameters of the actuator (``config/dvsa.yaml``).
+
+    Attributes
+    ----------
+    gear_ratio : N, planetary reduction between springs and shafts [-].
+    k0 : stiffness of the smallest spring [N*m/rad]; spring n has ``2**n * k0``.
+    motor_inertia, load_inertia : I_m, I_L [kg*m^2].
+    motor_damping, load_damping : B_m, B_L [N*m*s/rad].
+    torque_limit : saturation of both input torques [N*m].
+    backlash : half-width of the springs' dead zone [rad]; 0 makes the plant linear.
+    """
+
+    gear_ratio: float = 4.0
+    k0: float = 7.16
+    motor_inertia: float = 0.005
+    load_inertia: float = 0.02
+    motor_damping: float = 0.05
+    load_damping: float = 0.1
+    torque_limit: float = 35.0
+    backlash: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"{f.name} must be a finite number, got {value!r}")
+        for name in ("gear_ratio", "k0", "motor_inertia", "load_inertia", "torque_limit"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("motor_damping", "load_damping", "backlash"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
+def check_bits(bits: object) -> int:
+    """Return ``bits`` as an int, or raise InvalidBitsError naming the valid range."""
+    if isinstance(bits, bool) or not isinstance(bits, (int, np.integer)):
+        raise InvalidBitsError(f"bits must be an integer 0..{MAX_BITS}, got {bits!r}")
+    if not 0 <= int(bits) <= MAX_BITS:
+        raise InvalidBitsError(f"bits must be in 0..{MAX_BITS} (3 springs), got {int(bits)}")
+    return int(bits)
+
+
+def check_joint(joint: str, choices: Sequence[str] = JOINTS) -> str:
+    if joint not in choices:
+        raise UnknownJointError(f"unknown joint {joint!r}: expected one of {', '.join(choices)}")
+    return joint
+
+
+def engaged(bits: int) -> tuple[bool, bool, bool]:
+    """Clutch n is engaged when bit n is set (Table 1)."""
+    bits = check_bits(bits)
+    return tuple(bool(bits >> n & 1) for n in range(N_SPRINGS))  # type: ignore[return-value]
+
+
+def spring_stiffnesses(bits: int, k0: float) -> np.ndarray:
+    """Stiffness beta_n * 2**n * K0 of each spring [N*m/rad] (eq. 2 without N)."""
+    return np.array([2**n * k0 if on else 0.0 for n, on in enumerate(engaged(bits))])
+
+
+def k_eq(bits: int, k0: float) -> float:
+    """Equivalent stiffness bits * K0 [N*m/rad] (eq. 6 without N; Table 1)."""
+    return float(check_bits(bits) * k0)
+
+
+def dead_zone(x: np.ndarray | float, half_width: float) -> np.ndarray | float:
+    """Backlash: zero inside +-half_width, linear with unit slope outside."""
+    if half_width == 0.0:
+        return x
+    return np.sign(x) * np.maximum(np.abs(x) - half_width, 0.0)
+
+
+def spring_torque(deflection: float, bits: int, phi: np.ndarray, params: ActuatorParams) -> float:
+    """tau_s = N * sum_n beta_n 2**n K0 dz(delta - phi_n) [N*m] (eq. 5).
+
+    Positive tau_s pulls the motor back and drives the load forward (eqs. 7-8).
+    """
+    k = spring_stiffnesses(bits, params.k0)
+    return float(params.gear_ratio * np.dot(k, dead_zone(deflection - np.asarray(phi), params.backlash)))
+
+
+def preload_torque(bits: int, phi: np.ndarray, params: ActuatorParams) -> float:
+    """c = N * sum_n beta_n 2**n K0 phi_n, so that (backlash 0) tau_s = N K_eq delta - c [N*m]."""
+    return float(params.gear_ratio * np.dot(spring_stiffnesses(bits, params.k0), phi))
+
+
+def state_space(params: ActuatorParams, bits: int) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time (A, B) of eq. 18 for ``q = [theta_m, dtheta_m, theta_L, dtheta_L]``."""
+    nk = params.gear_ratio * k_eq(bits, params.k0)
+    im, il = params.motor_inertia, params.load_inertia
+    a = np.array([
+        [0.0, 1.0, 0.0, 0.0],
+        [-nk / im, -params.motor_damping / im, nk / im, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+        [nk / il, 0.0, -nk / il, -params.load_damping / il],
+    ])
+    b = np.array([[0.0, 0.0], [1.0 / im, 0.0], [0.0, 0.0], [0.0, 1.0 / il]])
+    return a, b
+
+
+def clamped_state_space(params: ActuatorParams, bits: int, motor_clamped: bool,
+                        load_clamped: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) with a clamped joint's rows zeroed: it keeps its angle and zero velocity."""
+    a, b = state_space(params, bits)
+    for clamped, rows in ((motor_clamped, (0, 1)), (load_clamped, (2, 3))):
+        if clamped:
+            a[list(rows), :] = 0.0
+            b[list(rows), :] = 0.0
+    return a, b
+
+
+def zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretization: expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]."""
+    n, m = b.shape
+    block = np.zeros((n + m, n + m))
+    block[:n, :n], block[:n, n:] = a, b
+    e = expm(block * dt)
+    return e[:n, :n], e[:n, n:]
+
+
+def saturate(torque: np.ndarray, limit: float) -> np.ndarray:
+    return np.clip(torque, -limit, limit)
+
+
+def accelerations(q: np.ndarray, u: np.ndarray, bits: int, phi: np.ndarray,
+                  params: ActuatorParams) -> np.ndarray:
+    """dq/dt of eqs. 7-8 with the backlash dead zone (the nonlinear case)."""
+    tau_s = spring_torque(q[0] - q[2], bits, phi, params)
+    return np.array([
+        q[1],
+        (u[0] - params.motor_damping * q[1] - tau_s) / params.motor_inertia,
+        q[3],
+        (u[1] - params.load_damping * q[3] + tau_s) / params.load_inertia,
+    ])

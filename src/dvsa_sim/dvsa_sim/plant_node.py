@@ -1,0 +1,280 @@
+"""``plant``: the emulated DVSA as a ROS node (a thin adapter around :class:`Actuator`).
+
+realtime: a loop thread steps on absolute 1 ms deadlines and publishes every step.
+lockstep: the plant publishes ``/clock`` and a state, then steps only when the command answering
+that state's stamp arrives, inside the command callback (no thread hand-off).
+"""
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from dvsa_interfaces.msg import ActuatorState, ClutchState
+from dvsa_interfaces.srv import Clamp, ResetState
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from . import names, qos
+from .actuator import Actuator
+from .clutch import ClutchPlan
+from .commands import order_by_joint
+from .config import actuator_params
+from .deadline import DeadlineScheduler
+from .errors import DvsaInputError
+from .model import JOINTS, ActuatorParams
+from .rosutil import declare, from_ns, run_node, to_ns
+
+PHYSICS = {
+    "gear_ratio": "N, gear ratio between springs and shafts [-]",
+    "k0": "stiffness of the smallest spring K0 [N*m/rad]",
+    "motor_inertia": "I_m [kg*m^2]", "load_inertia": "I_L [kg*m^2]",
+    "motor_damping": "B_m [N*m*s/rad]", "load_damping": "B_L [N*m*s/rad]",
+    "torque_limit": "saturation of T_in and T_ext [N*m]",
+    "backlash": "dead-zone half-width of every spring [rad] (0: linear, exact stepping)",
+}
+
+
+def declare_physics(node: Node) -> ActuatorParams:
+    """Declare the model parameters (shared by plant and controllers) and build ActuatorParams."""
+    defaults = ActuatorParams()
+    values = {k: declare(node, k, float(getattr(defaults, k)), d, minimum=0.0) for k, d in PHYSICS.items()}
+    return actuator_params(values)
+
+
+class PlantNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        kwargs.setdefault("namespace", names.NAMESPACE)
+        super().__init__(names.PLANT, **kwargs)
+        params = declare_physics(self)
+        self.mode = declare(self, "mode", "realtime", "realtime: 1 kHz wall clock; lockstep: step per command, publish /clock",
+                            choices=("realtime", "lockstep"))
+        dt = declare(self, "dt", 0.001, "step [s]", minimum=1e-5, maximum=0.1)
+        bits = declare(self, "initial_bits", 0, "clutches engaged until clutch_state says otherwise", minimum=0, maximum=7)
+        self.command_timeout = declare(self, "command_timeout", 0.05, "older commands give zero torque [s, graph time]", minimum=0.0)
+        self.lockstep_timeout = declare(self, "lockstep_timeout", 1.0, "lockstep: wall seconds without a command before saying so", minimum=0.01)
+        self.max_catch_up = declare(self, "max_catch_up", 200, "realtime: most late steps run back to back", minimum=1)
+        substeps = declare(self, "backlash_substeps", 20, "RK4 sub-steps per step when backlash > 0", minimum=1)
+        self.encoder_counts = declare(self, "encoder_counts", 0, "measured angles quantized to 2*pi/counts (0: off)", minimum=0)
+        self.angle_noise = declare(self, "angle_noise", 0.0, "std of white noise on measured angles [rad]", minimum=0.0)
+        seed = declare(self, "noise_seed", 1, "seed of the measurement noise", minimum=0)
+
+        self.actuator = Actuator(params, dt, bits=bits, backlash_substeps=substeps)
+        self.plan = ClutchPlan(bits)
+        self._rng = np.random.default_rng(seed)
+        self._lock = threading.RLock()
+        self._dt_ns = int(round(dt * 1e9))
+        self._stamp_ns = 0
+        self._command: np.ndarray | None = None
+        self._command_ns = 0
+        self.tripped = False
+        self.rejected = 0
+        self.stale = 0
+        self.lockstep_waits = 0
+        self._last_publish = time.monotonic()
+
+        self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
+        self._state_pub = self.create_publisher(ActuatorState, names.ACTUATOR_STATE, qos.STREAM)
+        self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STREAM)
+        self._joint_msg = JointState(name=list(JOINTS))
+        self._state_msg = ActuatorState()
+        self._clock_msg = Clock()
+        self.create_subscription(JointState, names.TORQUE_COMMAND, self._on_command, qos.COMMAND)
+        self.create_subscription(ClutchState, names.CLUTCH_STATE, self._on_clutch_state, qos.LATCHED)
+        self.create_service(Clamp, names.CLAMP, self._on_clamp)
+        self.create_service(ResetState, names.RESET, self._on_reset)
+
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.scheduler: DeadlineScheduler | None = None
+        self.get_logger().info(
+            f"{self.mode} plant, dt {dt * 1e3:g} ms, bits {bits}, N {params.gear_ratio:g}, K0 {params.k0:g} N*m/rad, "
+            f"I_m {params.motor_inertia:g}, I_L {params.load_inertia:g}, B_m {params.motor_damping:g}, "
+            f"B_L {params.load_damping:g}, limit {params.torque_limit:g} N*m, backlash {params.backlash:g} rad")
+        if self.mode == "realtime":
+            self._stamp_ns = self.get_clock().now().nanoseconds
+            self._publish()
+            self._thread = threading.Thread(target=self._realtime_loop, name="plant-loop", daemon=True)
+            self._thread.start()
+        else:
+            self._publish()
+            self.create_timer(min(self.lockstep_timeout / 4, 0.25), self._check_lockstep)
+
+    # -- stepping ------------------------------------------------------------------------------
+    def _advance(self) -> None:
+        """One plant step with the held command (or zero), then the new state's bits and publish."""
+        torque = np.zeros(2)
+        if self._command is not None:
+            age = (self._stamp_ns - self._command_ns) * 1e-9
+            if age > self.command_timeout + 1e-12:
+                if not self.tripped:
+                    self.tripped = True
+                    self.get_logger().warning(
+                        f"watchdog: newest command is {age * 1e3:.1f} ms old (> command_timeout "
+                        f"{self.command_timeout * 1e3:g} ms): applying zero torque")
+            else:
+                if self.tripped:
+                    self.tripped = False
+                    self.get_logger().info("watchdog: fresh command again, applying it")
+                torque = self._command
+        self.actuator.step(torque)
+        self._stamp_ns += self._dt_ns
+        self._apply_plan()
+        self._publish()
+
+    def _apply_plan(self) -> None:
+        bits = self.plan.bits_at(self._stamp_ns * 1e-9, tolerance=0.5 * self.actuator.dt)
+        if bits != self.actuator.bits:
+            old = self.actuator.bits
+            self.actuator.set_bits(bits)
+            self.get_logger().info(f"clutches {old} -> {bits} at t = {self._stamp_ns * 1e-9:.3f} s "
+                                   f"(step {self.actuator.step_count})")
+
+    def _publish(self) -> None:
+        s = self.actuator.snapshot()
+        stamp = from_ns(self._stamp_ns, Time())
+        if self._clock_pub is not None:
+            self._clock_msg.clock = stamp
+            self._clock_pub.publish(self._clock_msg)
+        m = self._state_msg
+        m.header.stamp = stamp
+        m.bits, m.k_eq, m.deflection, m.spring_torque = s.bits, s.k_eq, s.deflection, s.spring_torque
+        m.engage_deflection = list(s.engage_deflection)
+        m.motor_clamped, m.load_clamped, m.watchdog_tripped = s.motor_clamped, s.load_clamped, self.tripped
+        m.step = s.step
+        if self.scheduler is not None:
+            m.late_steps, m.skipped_steps = self.scheduler.late_steps, self.scheduler.skipped_steps
+        m.rejected_commands = self.rejected
+        self._state_pub.publish(m)
+        j = self._joint_msg
+        j.header.stamp = stamp
+        j.position = self._measure(s.position)
+        j.velocity = list(s.velocity)
+        j.effort = list(s.effort)
+        self._joint_pub.publish(j)
+        self._last_publish = time.monotonic()
+
+    def _measure(self, position: tuple[float, float]) -> list[float]:
+        """The angles as the sensors report them: quantized and noisy when configured."""
+        if not self.encoder_counts and not self.angle_noise:
+            return list(position)
+        x = np.asarray(position)
+        if self.encoder_counts:
+            res = 2 * np.pi / self.encoder_counts
+            x = np.round(x / res) * res
+        if self.angle_noise:
+            x = x + self._rng.normal(0.0, self.angle_noise, 2)
+        return x.tolist()
+
+    def _realtime_loop(self) -> None:
+        self.scheduler = DeadlineScheduler(self.actuator.dt, time.monotonic(), self.max_catch_up)
+        reported_skips = 0
+        while not self._stop.is_set():
+            wait = self.scheduler.next_deadline() - time.monotonic()
+            if wait > 0 and self._stop.wait(wait):
+                break
+            before = self.scheduler.skipped_steps
+            due = self.scheduler.due(time.monotonic())
+            with self._lock:
+                if self.scheduler.skipped_steps != before:
+                    self._stamp_ns += (self.scheduler.skipped_steps - before) * self._dt_ns
+                for _ in range(due):
+                    self._advance()
+            if self.scheduler.skipped_steps != reported_skips:
+                reported_skips = self.scheduler.skipped_steps
+                self.get_logger().warning(
+                    f"fell more than {self.max_catch_up} steps behind: skipped {reported_skips} steps "
+                    f"({reported_skips * self.actuator.dt:.3f} s of emulated time) so far")
+
+    def _check_lockstep(self) -> None:
+        with self._lock:
+            idle = time.monotonic() - self._last_publish
+            if idle < self.lockstep_timeout:
+                return
+            self.lockstep_waits += 1
+            self.get_logger().warning(
+                f"lockstep: no command answering t = {self._stamp_ns * 1e-9:.3f} s for {idle:.1f} s; "
+                "holding the state and publishing it again", throttle_duration_sec=10.0)
+            self._publish()
+
+    # -- inputs --------------------------------------------------------------------------------
+    def _reject(self, what: str, reason: str) -> None:
+        self.rejected += 1
+        self.get_logger().warning(f"{what} refused ({self.rejected} so far): {reason}", throttle_duration_sec=1.0)
+
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            torque = order_by_joint(msg.name, msg.effort, "torque_command effort")
+        except DvsaInputError as exc:
+            self._reject("torque_command", str(exc))
+            return
+        stamp = to_ns(msg.header.stamp)
+        with self._lock:
+            stamp = stamp or self._stamp_ns  # an unstamped command (e.g. typed by hand) means "now"
+            if self.mode == "lockstep":
+                if stamp != self._stamp_ns:
+                    self.stale += 1
+                    return
+                self._command, self._command_ns = torque, stamp
+                self._advance()
+            elif stamp >= self._command_ns:
+                self._command, self._command_ns = torque, stamp
+
+    def _on_clutch_state(self, msg: ClutchState) -> None:
+        plan = ClutchPlan(int(msg.bits), to_ns(msg.stamp) * 1e-9,
+                          tuple((to_ns(t) * 1e-9, int(b)) for t, b in zip(msg.schedule_stamps, msg.schedule_bits)))
+        bad = [b for b in (plan.bits, *(b for _, b in plan.schedule)) if b > 7]
+        if bad:
+            self._reject("clutch_state", f"bits {bad} outside 0..7")
+            return
+        with self._lock:
+            self.plan = plan
+            if self.mode == "lockstep" and plan.bits_at(self._stamp_ns * 1e-9, 0.5 * self.actuator.dt) != self.actuator.bits:
+                self._apply_plan()  # the waiting state takes the new bits before the next command
+                self._publish()
+
+    def _on_clamp(self, request: Clamp.Request, response: Clamp.Response) -> Clamp.Response:
+        try:
+            with self._lock:
+                self.actuator.clamp(request.joint)
+                self._republish_if_waiting()
+        except DvsaInputError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success, response.message = True, f"clamped: {request.joint}"
+        self.get_logger().info(f"clamp {request.joint}")
+        return response
+
+    def _on_reset(self, request: ResetState.Request, response: ResetState.Response) -> ResetState.Response:
+        velocity = list(request.velocity) or [0.0, 0.0]
+        try:
+            with self._lock:
+                self.actuator.reset(list(request.position), velocity)
+                self._republish_if_waiting()
+        except DvsaInputError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success = True
+        response.message = f"reset to position {list(request.position)}, velocity {velocity}"
+        self.get_logger().info(response.message)
+        return response
+
+    def _republish_if_waiting(self) -> None:
+        if self.mode == "lockstep":
+            self._publish()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(PlantNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,95 @@
+"""Small rclpy helpers shared by every node: parameters, stamps, environment and spinning."""
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any, Callable, Sequence
+
+import rclpy
+from builtin_interfaces.msg import Time
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+NS_PER_S = 1_000_000_000
+
+
+def keep_dds_local() -> None:
+    """Keep DDS discovery on this host unless the user chose otherwise (DESIGN.md, Environment)."""
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def to_ns(stamp: Time) -> int:
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def from_ns(ns: int, msg: Time | None = None) -> Time:
+    msg = msg or Time()
+    msg.sec, msg.nanosec = divmod(int(ns), NS_PER_S)
+    return msg
+
+
+def declare(node: Node, name: str, default: Any, description: str, *,
+            minimum: float | None = None, maximum: float | None = None,
+            choices: Sequence[str] | None = None, read_only: bool = True) -> Any:
+    """Declare a parameter once with its description and range; return its value, validated."""
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if minimum is not None or maximum is not None:
+        lo = minimum if minimum is not None else -1e300
+        hi = maximum if maximum is not None else 1e300
+        if isinstance(default, bool):
+            pass
+        elif isinstance(default, int):
+            desc.integer_range = [IntegerRange(from_value=int(lo), to_value=int(min(hi, 2**62)), step=0)]
+        elif isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+    if choices:
+        desc.additional_constraints = "one of: " + ", ".join(choices)
+    value = node.declare_parameter(name, default, desc).value
+    if choices and value not in choices:
+        raise ValueError(f"parameter {name!r} must be one of {', '.join(choices)}, got {value!r}")
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        if minimum is not None and value < minimum or maximum is not None and value > maximum:
+            raise ValueError(f"parameter {name!r} must be in [{minimum}, {maximum}], got {value!r}")
+    return value
+
+
+def make_executor() -> rclpy.executors.Executor:
+    """EventsExecutor: half the CPU and latency of SingleThreadedExecutor here (notes/ros-on-pip.md)."""
+    from rclpy.experimental.events_executor import EventsExecutor
+
+    return EventsExecutor()
+
+
+def spin_until_shutdown(executor: rclpy.executors.Executor, should_stop: Callable[[], bool] = lambda: False,
+                        period: float = 0.1) -> None:
+    """Spin in bounded slices: EventsExecutor.spin() without a timeout hangs with these wheels."""
+    while rclpy.ok() and not should_stop():
+        executor.spin_once(timeout_sec=period)
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+    """Entry point body for a console script: init, build the node, spin until SIGINT/SIGTERM."""
+    keep_dds_local()
+    rclpy.init(args=list(args) if args is not None else sys.argv)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        executor = make_executor()
+        executor.add_node(node)
+        spin_until_shutdown(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - a node that cannot start says why and exits non-zero
+        print(f"[FATAL] {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        close = getattr(node, "close", None)
+        if callable(close):
+            close()
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
