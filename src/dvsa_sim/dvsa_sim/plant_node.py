@@ -46,6 +46,10 @@ def declare_physics(node: Node) -> ActuatorParams:
 
 
 class PlantNode(Node):
+    # lockstep: a state nobody answered is published again after this long [wall s], so a
+    # subscriber that matched after the first publish (discovery) still gets it.
+    ANNOUNCE_PERIOD = 0.1
+
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("namespace", names.NAMESPACE)
         super().__init__(names.PLANT, **kwargs)
@@ -75,6 +79,8 @@ class PlantNode(Node):
         self.stale = 0
         self.lockstep_waits = 0
         self._last_publish = time.monotonic()
+        self._waiting_since = self._last_publish
+        self._timed_out = False
 
         self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
         self._state_pub = self.create_publisher(ActuatorState, names.ACTUATOR_STATE, qos.STREAM)
@@ -101,7 +107,7 @@ class PlantNode(Node):
             self._thread.start()
         else:
             self._publish()
-            self.create_timer(min(self.lockstep_timeout / 4, 0.25), self._check_lockstep)
+            self.create_timer(self.ANNOUNCE_PERIOD / 2, self._check_lockstep)
 
     # -- stepping ------------------------------------------------------------------------------
     def _advance(self) -> None:
@@ -133,7 +139,12 @@ class PlantNode(Node):
             self.get_logger().info(f"clutches {old} -> {bits} at t = {self._stamp_ns * 1e-9:.3f} s "
                                    f"(step {self.actuator.step_count})")
 
-    def _publish(self) -> None:
+    def _publish(self, announce: bool = False) -> None:
+        if not announce:
+            self._waiting_since = time.monotonic()
+            if self._timed_out:
+                self._timed_out = False
+                self.get_logger().info(f"lockstep: a command arrived, stepping again from t = {self._stamp_ns * 1e-9:.3f} s")
         s = self.actuator.snapshot()
         stamp = from_ns(self._stamp_ns, Time())
         if self._clock_pub is not None:
@@ -191,14 +202,16 @@ class PlantNode(Node):
 
     def _check_lockstep(self) -> None:
         with self._lock:
-            idle = time.monotonic() - self._last_publish
-            if idle < self.lockstep_timeout:
+            now = time.monotonic()
+            if now - self._last_publish < self.ANNOUNCE_PERIOD:
                 return
-            self.lockstep_waits += 1
-            self.get_logger().warning(
-                f"lockstep: no command answering t = {self._stamp_ns * 1e-9:.3f} s for {idle:.1f} s; "
-                "holding the state and publishing it again", throttle_duration_sec=10.0)
-            self._publish()
+            if now - self._waiting_since >= self.lockstep_timeout and not self._timed_out:
+                self._timed_out = True
+                self.lockstep_waits += 1
+                self.get_logger().warning(
+                    f"lockstep: no command answering t = {self._stamp_ns * 1e-9:.3f} s for "
+                    f"{now - self._waiting_since:.1f} s; holding the state until a controller answers")
+            self._publish(announce=True)
 
     # -- inputs --------------------------------------------------------------------------------
     def _reject(self, what: str, reason: str) -> None:

@@ -54,11 +54,11 @@ def declare(node: Node, name: str, default: Any, description: str, *,
     return value
 
 
-def make_executor() -> rclpy.executors.Executor:
+def make_executor(context: rclpy.context.Context | None = None) -> rclpy.executors.Executor:
     """EventsExecutor: half the CPU and latency of SingleThreadedExecutor here (notes/ros-on-pip.md)."""
     from rclpy.experimental.events_executor import EventsExecutor
 
-    return EventsExecutor()
+    return EventsExecutor(context=context)
 
 
 def spin_until_shutdown(executor: rclpy.executors.Executor, should_stop: Callable[[], bool] = lambda: False,
