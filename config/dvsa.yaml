@@ -13,8 +13,8 @@
     load_damping: 0.1        # B_L [N*m*s/rad]
     torque_limit: 35.0       # saturation of T_in and T_ext [N*m]
     backlash: 0.0            # dead-zone half-width [rad]; 0 = linear, exact ZOH stepping
-/**/plant:
-  ros__parameters:
+    # plant (and initial_bits for clutch_manager). Kept under /** on purpose: rclpy lets a
+    # node-specific section beat a command-line "-p mode:=lockstep", which would surprise users.
     mode: realtime           # realtime | lockstep
     dt: 0.001                # step [s] (1 kHz)
     initial_bits: 0          # clutches engaged at start until clutch_state says otherwise
@@ -22,6 +22,3 @@
     lockstep_timeout: 1.0    # lockstep: wall seconds to wait for a command before saying so
     max_catch_up: 200        # realtime: late steps run back-to-back at most; beyond, time is skipped
     backlash_substeps: 20
-/**/clutch_manager:
-  ros__parameters:
-    initial_bits: 0
