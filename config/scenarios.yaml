@@ -1,0 +1,85 @@
+# Control scenarios of the paper's Section 5 (dvsa scenario NAME; dvsa paper runs the `paper` list).
+# Angles in degrees, times in seconds from the start of the trajectory. Each waypoint may give
+# velocities (default 0); consecutive waypoints are joined by cubics (paper 5.2).
+# Two sets (DESIGN.md, "Scenarios"): paper-* moves both joints on the same 0 -> 10 deg cubic, as the
+# paper's text reads; deflection-* moves the load to 5 deg only, so the springs carry tens of N*m.
+defaults:
+  mode: lockstep
+  duration: 3.5          # s of graph time recorded (the move takes 3 s, then 0.5 s of hold)
+
+scenarios:
+  paper-lqr-bits7:
+    section: "5.2.1"
+    description: LQR, all clutches engaged (K_eq = 7 K0) the entire time
+    controller: lqr
+    stiffness: {bits: 7}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 10.0}
+  paper-lqr-switching:
+    section: "5.2.2"
+    description: LQR, bits 2 on [0,1), 5 on [1,2), 7 on [2,3] while moving
+    controller: lqr
+    stiffness: {bits: 2, schedule: [[1.0, 5], [2.0, 7]]}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 10.0}
+  paper-ctc-bits7:
+    section: "5.3.1"
+    description: CTC, all clutches engaged (K_eq = 7 K0) the entire time
+    controller: ctc
+    stiffness: {bits: 7}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 10.0}
+  paper-ctc-switching:
+    section: "5.3.2"
+    description: CTC, bits 2 on [0,1), 5 on [1,2), 7 on [2,3] while moving
+    controller: ctc
+    stiffness: {bits: 2, schedule: [[1.0, 5], [2.0, 7]]}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 10.0}
+  deflection-lqr-bits7:
+    section: "5.2.1"
+    description: LQR, bits 7, motor to 10 deg and load to 5 deg (springs loaded)
+    controller: lqr
+    stiffness: {bits: 7}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 5.0}
+  deflection-lqr-switching:
+    section: "5.2.2"
+    description: LQR, bits 2 -> 5 -> 7 at 1 s and 2 s, motor to 10 deg and load to 5 deg
+    controller: lqr
+    stiffness: {bits: 2, schedule: [[1.0, 5], [2.0, 7]]}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 5.0}
+  deflection-ctc-bits7:
+    section: "5.3.1"
+    description: CTC, bits 7, motor to 10 deg and load to 5 deg (springs loaded)
+    controller: ctc
+    stiffness: {bits: 7}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 5.0}
+  deflection-ctc-switching:
+    section: "5.3.2"
+    description: CTC, bits 2 -> 5 -> 7 at 1 s and 2 s, motor to 10 deg and load to 5 deg
+    controller: ctc
+    stiffness: {bits: 2, schedule: [[1.0, 5], [2.0, 7]]}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 5.0}
+  smoke:
+    description: a short lockstep LQR move for tests (0.5 s)
+    controller: lqr
+    duration: 0.6
+    stiffness: {bits: 7}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 0.5, motor: 2.0, load: 2.0}
+
+paper: [paper-lqr-bits7, paper-lqr-switching, paper-ctc-bits7, paper-ctc-switching,
+        deflection-lqr-bits7, deflection-lqr-switching, deflection-ctc-bits7, deflection-ctc-switching]

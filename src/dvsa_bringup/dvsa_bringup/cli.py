@@ -1,0 +1,145 @@
+"""``dvsa``: bring the graph up, run a scenario, reproduce the paper, analyze a bag."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import threading
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Sequence
+
+from dvsa_sim.rosutil import keep_dds_local
+
+from .graph import NodeDied, NodeStartError
+from .scenarios import CONTROLLERS, MODES, ScenarioError
+
+
+class UsageError(ValueError):
+    """Bad command-line input: the message says what is valid."""
+
+
+def new_run_dir(root: Path, name: str) -> Path:
+    """``root/<UTC timestamp>_<name>``, created fresh: an existing run is never overwritten."""
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip("._") or "run"
+    root = root.resolve()
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create output folder {root}: {exc.strerror}") from None
+    if not os.access(root, os.W_OK):
+        raise UsageError(f"output folder {root} is not writable")
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    for i in range(1000):
+        path = root / (f"{stamp}_{safe}" + (f"-{i}" if i else ""))
+        try:
+            path.mkdir()
+        except FileExistsError:
+            continue
+        if path.resolve().parent != root:
+            raise UsageError(f"run name {name!r} escapes the output folder")
+        return path
+    raise UsageError(f"could not find a free run folder under {root}")
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="dvsa", description=__doc__)
+    p.add_argument("--runs", type=Path, default=Path("runs"), help="folder for run outputs (default: ./runs)")
+    sub = p.add_subparsers(dest="command", required=True)
+    up = sub.add_parser("up", help="start plant, clutch_manager, a controller and the recorder until Ctrl-C")
+    up.add_argument("--controller", default="lqr", help=f"one of {', '.join(CONTROLLERS)}")
+    up.add_argument("--mode", default="realtime", help=f"one of {', '.join(MODES)}")
+    up.add_argument("--params-file", type=Path, action="append", default=[],
+                    help="extra ROS parameter file(s), e.g. the identifier's output")
+    up.add_argument("--network", action="store_true",
+                    help="let DDS discover beyond this host (default: loopback only)")
+    sc = sub.add_parser("scenario", help="run one scenario of config/scenarios.yaml, record it, analyze it")
+    sc.add_argument("name")
+    sc.add_argument("--scenarios", type=Path, default=None, help="scenario file (default: config/scenarios.yaml)")
+    sc.add_argument("--params-file", type=Path, action="append", default=[])
+    pa = sub.add_parser("paper", help="the main job: identification, the control scenarios, figures, report.md")
+    pa.add_argument("--scenarios", type=Path, default=None)
+    pa.add_argument("--only", nargs="*", default=None, help="run only these scenarios of the paper list")
+    pa.add_argument("--record-duration", type=float, default=None, help="ringdown length per experiment [s]")
+    pa.add_argument("--bits", type=int, nargs="*", default=None, help="bits levels to identify (default 1..7)")
+    an = sub.add_parser("analyze", help="metrics and figures of a bag recorded by the graph")
+    an.add_argument("bag", type=Path)
+    an.add_argument("--out", type=Path, default=None, help="where to write metrics.json and figures")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    keep_dds_local()
+    args = parser().parse_args(argv)
+    try:
+        return dispatch(args)
+    except (UsageError, ScenarioError, NodeStartError, NodeDied) as exc:
+        print(f"dvsa {args.command}: error: {exc}", file=sys.stderr)
+        return 2 if isinstance(exc, (UsageError, ScenarioError)) else 1
+    except KeyboardInterrupt:
+        print(f"dvsa {args.command}: interrupted; every node was stopped", file=sys.stderr)
+        return 130
+
+
+def dispatch(args: argparse.Namespace) -> int:
+    from . import runner, scenarios
+
+    if args.command == "up":
+        if args.controller not in CONTROLLERS:
+            raise UsageError(f"unknown controller {args.controller!r}; valid: {', '.join(CONTROLLERS)}")
+        if args.mode not in MODES:
+            raise UsageError(f"unknown mode {args.mode!r}; valid: {', '.join(MODES)}")
+        files = [check_file(f) for f in args.params_file]
+        run_dir = new_run_dir(args.runs, f"up-{args.controller}")
+        return runner.run_up(args.controller, args.mode, run_dir, files, args.network, print)
+    if args.command == "scenario":
+        scenario = scenarios.get(args.name, args.scenarios)
+        files = [check_file(f) for f in args.params_file]
+        run_dir = new_run_dir(args.runs, scenario.name)
+        print(f"running {scenario.name} ({scenario.controller}, {scenario.mode}, {scenario.duration:g} s) -> {run_dir}")
+        flag = threading.Event()
+        restore = runner.on_signals(flag)
+        try:
+            result = runner.run_scenario(scenario, run_dir, files, stop_flag=flag)
+        except runner.Stop:
+            print(f"stopped by signal; partial bag in {run_dir / 'bag'}", file=sys.stderr)
+            return 130
+        finally:
+            restore()
+        from .analysis import analyze
+
+        summary = analyze(result.bag, run_dir)
+        print_summary(summary)
+        print(f"bag: {result.bag}\nmetrics and figures: {run_dir}")
+        return 0
+    if args.command == "paper":
+        from .paper import run_paper
+
+        return run_paper(args)
+    if args.command == "analyze":
+        from .analysis import analyze
+        from .errors import BagError
+
+        try:
+            summary = analyze(args.bag, args.out)
+        except BagError as exc:
+            raise UsageError(str(exc)) from None
+        print_summary(summary)
+        return 0
+    raise UsageError(f"unknown command {args.command!r}")
+
+
+def check_file(path: Path) -> Path:
+    if not path.is_file():
+        raise UsageError(f"parameter file {path} does not exist")
+    return path.resolve()
+
+
+def print_summary(summary: dict) -> None:
+    from .metrics import to_markdown
+
+    print(to_markdown(summary))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,168 @@
+"""Starting the graph's nodes as processes (launch is unavailable) and stopping them in order.
+
+Each node is the console script ``ros2 run`` would start, with ``--ros-args``; its output goes to
+``<run>/logs/<node>.log``. A node that dies is reported with its exit code and the end of its log.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+
+class NodeDied(RuntimeError):
+    """A node process ended while the graph still needed it."""
+
+    def __init__(self, name: str, code: int | None, tail: str) -> None:
+        self.name, self.code, self.tail = name, code, tail
+        super().__init__(f"node {name!r} exited with code {code}; last lines of its log:\n{tail}")
+
+
+class NodeStartError(RuntimeError):
+    """A node did not come up in time."""
+
+
+def executable(name: str) -> str:
+    """The console script ``name`` next to this interpreter (the venv's bin/), else on PATH."""
+    candidate = Path(sys.executable).parent / name
+    if candidate.is_file():
+        return str(candidate)
+    from shutil import which
+
+    found = which(name)
+    if not found:
+        raise NodeStartError(f"executable {name!r} not found next to {sys.executable} or on PATH; "
+                             "is the project installed (tools/bootstrap.sh)?")
+    return found
+
+
+def ros_value(value: Any) -> str:
+    """A parameter value in the ``-p name:=value`` syntax (YAML)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(ros_value(v) for v in value) + "]"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def child_environment(network: bool = False) -> dict[str, str]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
+    if not network:
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    else:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    return env
+
+
+@dataclass
+class NodeProcess:
+    name: str
+    command: list[str]
+    log_path: Path
+    proc: subprocess.Popen | None = None
+    expected_exit: bool = False
+    _log: Any = field(default=None, repr=False)
+
+    def start(self, env: dict[str, str]) -> None:
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        self._log = open(self.log_path, "ab")
+        # Own session: a Ctrl-C in the terminal reaches the orchestrator only; it stops nodes in order.
+        self.proc = subprocess.Popen(self.command, stdout=self._log, stderr=subprocess.STDOUT, env=env,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace")
+        except OSError:
+            return "(no log)"
+        return "\n".join(text.splitlines()[-lines:])
+
+    def stop(self, timeout: float = 15.0) -> int | None:
+        """SIGINT (Ctrl-C), then SIGTERM, then SIGKILL; returns the exit code."""
+        if self.proc is None:
+            return None
+        for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            if self.proc.poll() is not None:
+                break
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                self.proc.wait(timeout=wait)
+            except subprocess.TimeoutExpired:
+                continue
+        if self._log:
+            self._log.close()
+        return self.proc.returncode
+
+
+class Graph:
+    """The processes of one run; a context manager that always stops what it started."""
+
+    def __init__(self, log_dir: Path, network: bool = False) -> None:
+        self.log_dir = log_dir
+        self.env = child_environment(network)
+        self.nodes: dict[str, NodeProcess] = {}
+
+    def start(self, name: str, exe: str, params: dict[str, Any] | None = None,
+              params_files: Sequence[Path] = ()) -> NodeProcess:
+        cmd = [executable(exe), "--ros-args"]
+        for f in params_files:
+            cmd += ["--params-file", str(f)]
+        for key, value in (params or {}).items():
+            cmd += ["-p", f"{key}:={ros_value(value)}"]
+        node = NodeProcess(name, cmd, self.log_dir / f"{name}.log")
+        node.start(self.env)
+        self.nodes[name] = node
+        return node
+
+    def check(self) -> None:
+        """Raise NodeDied for the first node that ended unexpectedly."""
+        for node in self.nodes.values():
+            if not node.expected_exit and node.proc is not None and node.proc.poll() is not None:
+                raise NodeDied(node.name, node.proc.returncode, node.tail())
+
+    def stop(self, order: Iterable[str] | None = None) -> dict[str, int | None]:
+        """Stop nodes in ``order`` (default: reverse start order, so the first started ends last)."""
+        names = [n for n in (order or ()) if n in self.nodes]
+        names += [n for n in reversed(self.nodes) if n not in names]
+        codes = {}
+        for name in names:
+            node = self.nodes[name]
+            node.expected_exit = True
+            codes[name] = node.stop()
+        return codes
+
+    def __enter__(self) -> "Graph":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def wait_for(condition: Any, timeout: float, what: str, graph: Graph | None = None, spin: Any = None,
+             slice_s: float = 0.05) -> None:
+    """Wait until ``condition()`` with a bound, checking the graph's processes; raise on timeout."""
+    deadline = time.monotonic() + timeout
+    while True:
+        if graph is not None:
+            graph.check()
+        if condition():
+            return
+        if time.monotonic() > deadline:
+            raise NodeStartError(f"timed out after {timeout:g} s waiting for {what}")
+        if spin is not None:
+            spin(slice_s)
+        else:
+            time.sleep(slice_s)

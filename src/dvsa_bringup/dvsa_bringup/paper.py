@@ -1,0 +1,74 @@
+"""``dvsa paper``: identification, the control scenarios, figures and ``report.md`` in one run."""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from . import runner, scenarios
+from .cli import new_run_dir
+from .report import write_report
+
+IDENT_EXPERIMENTS = 14
+
+
+def run_paper(args: argparse.Namespace) -> int:
+    started = time.monotonic()
+    console = Console(stderr=True)
+    table, paper_list = scenarios.load_file(args.scenarios)
+    names = args.only if args.only else paper_list
+    unknown = [n for n in names if n not in table]
+    if unknown:
+        raise scenarios.ScenarioError(f"unknown scenarios {unknown}; valid: {', '.join(sorted(table))}")
+    run_dir = new_run_dir(args.runs, "paper")
+    console.print(f"[bold]dvsa paper[/] -> {run_dir}")
+    ident_params: dict[str, Any] = {}
+    if args.record_duration is not None:
+        ident_params["record_duration"] = args.record_duration
+    if args.bits:
+        ident_params["bits_levels"] = list(args.bits)
+    expected = 2 * len(args.bits or range(1, 8))
+    record = float(args.record_duration or 3.0)
+    # Progress weights in seconds of graph time; lockstep runs them at a roughly constant rate.
+    weights = {"identification": expected * record, **{n: table[n].duration for n in names}}
+    summaries: dict[str, dict[str, Any]] = {}
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=False) as progress:
+        overall = progress.add_task("paper", total=sum(weights.values()))
+        done = 0.0
+
+        def stage(name: str) -> Any:
+            task = progress.add_task(f"  {name}", total=1.0)
+
+            def update(fraction: float) -> None:
+                progress.update(task, completed=fraction)
+                progress.update(overall, completed=done + fraction * weights[name])
+            return update
+
+        identified = run_dir / "identified_params.yaml"
+        _, results = runner.run_identification(run_dir / "identification", identified, ident_params,
+                                               stage("identification"), expected)
+        done += weights["identification"]
+        from .analysis import analyze
+
+        for name in names:
+            scen = table[name]
+            result = runner.run_scenario(scen, run_dir / name, [identified], progress=stage(name))
+            summaries[name] = analyze(result.bag, run_dir / name)
+            done += weights[name]
+            progress.update(overall, completed=done)
+    wall = time.monotonic() - started
+    report = write_report(run_dir, results, summaries, table, identified, wall)
+    (run_dir / "summary.json").write_text(json.dumps({"wall_time_s": wall, "scenarios": summaries}, indent=1))
+    console.print(f"[bold green]done[/] in {wall:.0f} s: {report}")
+    return 0
+
+
+def latest_run(root: Path) -> Path | None:
+    runs = sorted(p for p in root.glob("*_paper*") if (p / "report.md").exists())
+    return runs[-1] if runs else None

@@ -1,0 +1,130 @@
+"""Running the graph: one scenario, the identification, or an open-ended ``dvsa up`` session."""
+from __future__ import annotations
+
+import signal
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from dvsa_sim import names
+from dvsa_sim.config import default_parameter_file
+
+from .graph import Graph
+from .scenarios import Scenario
+from .supervisor import Supervisor, wall_bound
+
+CONTROLLER_EXE = {"lqr": names.LQR_CONTROLLER, "ctc": names.CTC_CONTROLLER}
+# Stop order: whoever commands first, the recorder last so it keeps every message.
+STOP_ORDER = ("identifier", "lqr_controller", "ctc_controller", "clutch_manager", "plant", "recorder")
+
+
+@dataclass
+class RunResult:
+    bag: Path
+    codes: dict[str, int | None]
+
+
+class Stop(Exception):
+    """Ctrl-C or SIGTERM reached the orchestrator."""
+
+
+def on_signals(flag: threading.Event) -> Callable[[], None]:
+    """Route SIGINT/SIGTERM to ``flag``; returns a function restoring the old handlers."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def handler(signum: int, _frame: Any) -> None:
+        flag.set()
+
+    for s in old:
+        signal.signal(s, handler)
+    return lambda: [signal.signal(s, h) for s, h in old.items()]  # type: ignore[func-returns-value]
+
+
+def sim_params(mode: str) -> dict[str, Any]:
+    return {"use_sim_time": mode == "lockstep"}
+
+
+def start_base(graph: Graph, sup: Supervisor, mode: str, bits: int, bag: Path,
+               params_files: Sequence[Path], storage: str = "mcap") -> None:
+    """plant, clutch_manager and recorder, each waited for."""
+    files = [default_parameter_file(), *params_files]
+    graph.start("recorder", "recorder", {"output": str(bag), "storage": storage, **sim_params(mode)}, files)
+    graph.start("plant", "plant", {"mode": mode, "initial_bits": bits}, files)
+    graph.start("clutch_manager", "clutch_manager", {"initial_bits": bits, **sim_params(mode)}, files)
+    sup.wait_nodes(["recorder", "plant", "clutch_manager"])
+    sup.wait(lambda: sup.node_subscribes("recorder", ("joint_states", "reference", "torque_command")), 30.0,
+             "the recorder's subscriptions")
+    sup.wait(lambda: sup.sim_time >= 0.0, 30.0, "the plant's first state")
+
+
+def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path] = (),
+                 stop_flag: threading.Event | None = None, progress: Callable[[float], None] | None = None,
+                 network: bool = False) -> RunResult:
+    """Run ``scenario`` to its end, recording ``run_dir/bag``; every process is stopped on return."""
+    bag = run_dir / "bag"
+    with Graph(run_dir / "logs", network) as graph, Supervisor(graph) as sup:
+        start_base(graph, sup, scenario.mode, scenario.bits, bag, params_files)
+        start = 0.0 if scenario.mode == "lockstep" else sup.sim_time + 1.0
+        sup.prepare(scenario, start)
+        files = [default_parameter_file(), *params_files]
+        ctrl = CONTROLLER_EXE[scenario.controller]
+        graph.start(ctrl, ctrl, {**scenario.extra_parameters, **sim_params(scenario.mode)}, files)
+        end = start + scenario.duration
+
+        def done() -> bool:
+            if stop_flag is not None and stop_flag.is_set():
+                raise Stop()
+            if progress is not None:
+                progress(max(0.0, min(1.0, (sup.sim_time - start) / scenario.duration)))
+            return sup.sim_time >= end
+
+        sup.wait(done, wall_bound(scenario.duration), f"{scenario.name} to reach t = {end:g} s")
+        codes = graph.stop(STOP_ORDER)
+    return RunResult(bag, codes)
+
+
+def run_identification(run_dir: Path, output: Path, params: dict[str, Any] | None = None,
+                       progress: Callable[[float], None] | None = None, expected: int = 14,
+                       stop_flag: threading.Event | None = None) -> tuple[RunResult, list[Any]]:
+    """Plant (lockstep), clutch manager, recorder and the identifier until it wrote ``output``."""
+    bag = run_dir / "bag"
+    with Graph(run_dir / "logs") as graph, Supervisor(graph) as sup:
+        start_base(graph, sup, "lockstep", 0, bag, ())
+        graph.start("identifier", "identifier", {"output": str(output), **sim_params("lockstep"), **(params or {})},
+                    [default_parameter_file()])
+
+        def done() -> bool:
+            if stop_flag is not None and stop_flag.is_set():
+                raise Stop()
+            experiments = {(r.side, r.bits, r.initial_condition) for r in sup.results}
+            if progress is not None:
+                progress(min(1.0, len(experiments) / max(expected, 1)))
+            return output.exists() and len(experiments) >= expected
+
+        sup.wait(done, 60.0 + 20.0 * expected, f"the identifier to write {output}")
+        results = list(sup.results)
+        codes = graph.stop(STOP_ORDER)
+    return RunResult(bag, codes), results
+
+
+def run_up(controller: str, mode: str, run_dir: Path, params_files: Sequence[Path], network: bool,
+           say: Callable[[str], None]) -> int:
+    """``dvsa up``: the graph until Ctrl-C or SIGTERM; a node that dies stops the rest."""
+    flag = threading.Event()
+    restore = on_signals(flag)
+    bag = run_dir / "bag"
+    try:
+        with Graph(run_dir / "logs", network) as graph, Supervisor(graph) as sup:
+            start_base(graph, sup, mode, 0, bag, params_files)
+            ctrl = CONTROLLER_EXE[controller]
+            graph.start(ctrl, ctrl, sim_params(mode), [default_parameter_file(), *params_files])
+            sup.wait_nodes([ctrl])
+            say(f"graph up ({mode}, {controller}); recording to {bag}; logs in {run_dir / 'logs'}. Ctrl-C stops.")
+            sup.wait(flag.is_set, float("inf"), "Ctrl-C")
+            say("stopping: " + ", ".join(n for n in STOP_ORDER if n in graph.nodes))
+            codes = graph.stop(STOP_ORDER)
+            say("stopped: " + ", ".join(f"{n} ({c})" for n, c in codes.items()) + f"; bag closed: {bag}")
+    finally:
+        restore()
+    return 0

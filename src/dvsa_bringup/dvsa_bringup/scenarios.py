@@ -1,0 +1,163 @@
+"""``config/scenarios.yaml``: one schema, read here only; errors name the key and the line."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dvsa_sim.clutch import validate_schedule
+from dvsa_sim.config import config_dir
+from dvsa_sim.errors import DvsaInputError
+from dvsa_sim.model import JOINTS, check_bits
+
+CONTROLLERS = ("lqr", "ctc")
+MODES = ("lockstep", "realtime")
+
+
+class ScenarioError(ValueError):
+    """A scenario file or name that cannot be used; the message says where and why."""
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    time: float                      # s from the trajectory start
+    position: tuple[float, float]    # rad [motor, load]
+    velocity: tuple[float, float]    # rad/s
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    controller: str
+    mode: str
+    duration: float
+    bits: int
+    schedule: tuple[tuple[float, int], ...]
+    trajectory: tuple[Waypoint, ...]
+    description: str = ""
+    section: str = ""
+    extra_parameters: dict[str, Any] = field(default_factory=dict)
+
+
+class _LineLoader(yaml.SafeLoader):
+    """Safe loader that remembers the line of every mapping key (for error messages)."""
+
+
+def _construct_mapping(loader: _LineLoader, node: yaml.MappingNode) -> dict:
+    mapping = _Lined()
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node)
+        mapping[key] = loader.construct_object(value_node, deep=True)
+        mapping.lines[key] = key_node.start_mark.line + 1
+    mapping.line = node.start_mark.line + 1
+    return mapping
+
+
+class _Lined(dict):
+    def __init__(self) -> None:
+        super().__init__()
+        self.lines: dict[Any, int] = {}
+        self.line = 0
+
+
+_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
+
+
+def default_scenario_file() -> Path:
+    return config_dir() / "scenarios.yaml"
+
+
+def load_file(path: str | Path | None = None) -> tuple[dict[str, Scenario], list[str]]:
+    """All scenarios of ``path`` by name, and the list the paper job runs."""
+    path = Path(path or default_scenario_file())
+    try:
+        data = yaml.load(path.read_text(), Loader=_LineLoader)  # noqa: S506 - a SafeLoader subclass
+    except OSError as exc:
+        raise ScenarioError(f"cannot read {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise ScenarioError(f"{path}{f' line {mark.line + 1}' if mark else ''}: invalid YAML: "
+                            f"{getattr(exc, 'problem', exc)}") from None
+    if not isinstance(data, _Lined) or not isinstance(data.get("scenarios"), _Lined):
+        raise ScenarioError(f"{path}: needs a top-level 'scenarios' mapping")
+    defaults = data.get("defaults") or {}
+    scenarios = {}
+    for name, body in data["scenarios"].items():
+        where = f"{path} line {data['scenarios'].lines[name]}, scenario {name!r}"
+        scenarios[name] = _scenario(str(name), body, defaults, where)
+    paper = data.get("paper") or []
+    unknown = [n for n in paper if n not in scenarios]
+    if unknown:
+        raise ScenarioError(f"{path} line {data.lines.get('paper', 0)}: 'paper' lists unknown scenarios {unknown}")
+    return scenarios, list(paper)
+
+
+def get(name: str, path: str | Path | None = None) -> Scenario:
+    scenarios, _ = load_file(path)
+    if name not in scenarios:
+        raise ScenarioError(f"unknown scenario {name!r}; valid: {', '.join(sorted(scenarios))}")
+    return scenarios[name]
+
+
+def _scenario(name: str, body: Any, defaults: dict, where: str) -> Scenario:
+    if not isinstance(body, _Lined):
+        raise ScenarioError(f"{where}: must be a mapping")
+
+    def at(key: str) -> str:
+        return f"{where}, key {key!r} (line {body.lines.get(key, body.line)})"
+
+    allowed = {"controller", "mode", "duration", "stiffness", "trajectory", "description", "section", "parameters"}
+    for key in body:
+        if key not in allowed:
+            raise ScenarioError(f"{at(key)}: unknown key; valid keys: {', '.join(sorted(allowed))}")
+    merged = {**defaults, **body}
+    controller = merged.get("controller")
+    if controller not in CONTROLLERS:
+        raise ScenarioError(f"{at('controller')}: controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
+    mode = merged.get("mode", "lockstep")
+    if mode not in MODES:
+        raise ScenarioError(f"{at('mode')}: mode {mode!r}; valid: {', '.join(MODES)}")
+    duration = _number(merged.get("duration"), at("duration"))
+    if duration <= 0:
+        raise ScenarioError(f"{at('duration')}: must be > 0 s, got {duration}")
+    stiffness = body.get("stiffness")
+    if not isinstance(stiffness, dict) or "bits" not in stiffness:
+        raise ScenarioError(f"{at('stiffness')}: needs a mapping with 'bits' (and optionally 'schedule')")
+    try:
+        bits = check_bits(stiffness["bits"])
+        raw = stiffness.get("schedule") or []
+        schedule = validate_schedule([float(t) for t, _ in raw], [int(b) for _, b in raw], now=0.0) if raw else ()
+    except (DvsaInputError, TypeError, ValueError) as exc:
+        raise ScenarioError(f"{at('stiffness')}: {exc}") from None
+    trajectory = _trajectory(body.get("trajectory"), at("trajectory"))
+    params = body.get("parameters") or {}
+    if not isinstance(params, dict):
+        raise ScenarioError(f"{at('parameters')}: must map controller parameter names to values")
+    return Scenario(name, controller, mode, duration, bits, schedule, trajectory,
+                    str(body.get("description", "")), str(body.get("section", "")), dict(params))
+
+
+def _number(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ScenarioError(f"{where}: must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _trajectory(points: Any, where: str) -> tuple[Waypoint, ...]:
+    if not isinstance(points, list) or len(points) < 2:
+        raise ScenarioError(f"{where}: needs a list of at least 2 waypoints")
+    out: list[Waypoint] = []
+    for i, p in enumerate(points):
+        here = f"{where}, waypoint {i}"
+        if not isinstance(p, dict) or "time" not in p or any(j not in p for j in JOINTS):
+            raise ScenarioError(f"{here}: needs time, motor and load (degrees)")
+        t = _number(p["time"], here + " time")
+        if out and t <= out[-1].time:
+            raise ScenarioError(f"{here}: times must increase ({t} after {out[-1].time})")
+        pos = tuple(math.radians(_number(p[j], f"{here} {j}")) for j in JOINTS)
+        vel = tuple(math.radians(_number(p.get(f"{j}_velocity", 0.0), f"{here} {j}_velocity")) for j in JOINTS)
+        out.append(Waypoint(t, pos, vel))  # type: ignore[arg-type]
+    return tuple(out)

@@ -1,0 +1,26 @@
+from setuptools import setup
+
+PACKAGE = "dvsa_bringup"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=[PACKAGE],
+    package_data={PACKAGE: ["py.typed"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+    ],
+    install_requires=["setuptools", "numpy", "matplotlib", "pyyaml", "rosbags", "rich"],
+    zip_safe=True,
+    maintainer="dvsa developers",
+    maintainer_email="dvsa@example.com",
+    description="The dvsa command (orchestration), recorder, analysis and paper reproduction",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "dvsa = dvsa_bringup.cli:main",
+            "recorder = dvsa_bringup.recorder_node:main",
+        ],
+    },
+)
