@@ -50,7 +50,8 @@ def start_base(graph: Graph, sup: Supervisor, mode: str, bits: int, bag: Path,
     """plant, clutch_manager and recorder, each waited for."""
     files = [default_parameter_file(), *params_files]
     graph.start("recorder", "recorder", {"output": str(bag), "storage": storage, **sim_params(mode)}, files)
-    graph.start("plant", "plant", {"mode": mode, "initial_bits": bits}, files)
+    # Lockstep outruns discovery: the plant waits for its two listeners (commander and recorder).
+    graph.start("plant", "plant", {"mode": mode, "initial_bits": bits, "min_subscribers": 2}, files)
     graph.start("clutch_manager", "clutch_manager", {"initial_bits": bits, **sim_params(mode)}, files)
     sup.wait_nodes(["recorder", "plant", "clutch_manager"])
     sup.wait(lambda: sup.node_subscribes("recorder", ("joint_states", "reference", "torque_command")), 30.0,
@@ -69,7 +70,8 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
         sup.prepare(scenario, start)
         files = [default_parameter_file(), *params_files]
         ctrl = CONTROLLER_EXE[scenario.controller]
-        graph.start(ctrl, ctrl, {**scenario.extra_parameters, **sim_params(scenario.mode)}, files)
+        # min_subscribers: answer only once plant and recorder both hear the commands.
+        graph.start(ctrl, ctrl, {"min_subscribers": 2, **scenario.extra_parameters, **sim_params(scenario.mode)}, files)
         end = start + scenario.duration
 
         def done() -> bool:

@@ -65,6 +65,9 @@ class PlantNode(Node):
         self.encoder_counts = declare(self, "encoder_counts", 0, "measured angles quantized to 2*pi/counts (0: off)", minimum=0)
         self.angle_noise = declare(self, "angle_noise", 0.0, "std of white noise on measured angles [rad]", minimum=0.0)
         seed = declare(self, "noise_seed", 1, "seed of the measurement noise", minimum=0)
+        self.min_subscribers = declare(
+            self, "min_subscribers", 0, "lockstep: do not step until joint_states has this many matched "
+            "subscribers (e.g. 2: controller and recorder), so a fast run loses nothing to discovery", minimum=0)
 
         self.actuator = Actuator(params, dt, bits=bits, backlash_substeps=substeps)
         self.plan = ClutchPlan(bits)
@@ -231,6 +234,8 @@ class PlantNode(Node):
                 if stamp != self._stamp_ns:
                     self.stale += 1
                     return
+                if self._joint_pub.get_subscription_count() < self.min_subscribers:
+                    return  # the waiting state is announced again until everyone is matched
                 self._command, self._command_ns = torque, stamp
                 self._advance()
             elif stamp >= self._command_ns:

@@ -1,0 +1,33 @@
+"""Named exceptions of dvsa_bringup (recorder, bag reading, metrics): each message says what was wrong."""
+
+
+class DvsaBringupError(Exception):
+    """Base class of every error raised by dvsa_bringup."""
+
+
+class BagError(DvsaBringupError):
+    """Base class: a bag could not be written or read."""
+
+
+class NotABagError(BagError):
+    """A path that is not a rosbag2 folder (nor a run folder holding one, nor an .mcap/.db3 file)."""
+
+
+class BagReadError(BagError):
+    """A bag whose storage could not be read at all (not even its complete chunks)."""
+
+
+class OutputExistsError(BagError):
+    """The recorder's output folder exists already: a bag is never overwritten."""
+
+
+class UnsafeNameError(BagError):
+    """A run name or suffix that would leave the output folder (``..``, ``/``, a leading dot)."""
+
+
+class MessageDefinitionError(BagError):
+    """A message definition (``.msg`` file) needed to describe a recorded type was not found."""
+
+
+class MetricsError(DvsaBringupError, ValueError):
+    """Arrays handed to a metric with mismatched shapes, too few samples or invalid parameters."""

@@ -1,0 +1,295 @@
+"""Reading bags and analysing runs, on synthetic bags written with rosbags (no ROS graph).
+
+The synthetic run is the paper's case 5.2.2: 3 s, both joints on a 0 -> 10 deg cubic, bits 2 on
+[0, 1) s, 5 on [1, 2) s, 7 on [2, 3] s, at 1 kHz. The response is the reference plus known
+offsets, the torques known constants, the latencies known delays, so every metric has a closed form.
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+if importlib.util.find_spec("dvsa_bringup") is None:  # not pip-installed yet: use the source tree
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "src" / "dvsa_bringup"))
+
+from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
+
+from dvsa_bringup import bag  # noqa: E402
+from dvsa_bringup.analysis import analyze  # noqa: E402
+from dvsa_bringup.errors import NotABagError  # noqa: E402
+
+T0_NS = 1_750_000_000_000_000_000          # wall-clock stamps, as in realtime mode
+N = 3001                                   # 0..3 s at 1 kHz
+DT_NS = 1_000_000
+THETA = math.radians(10.0)
+OFFSET = np.array([0.001, -0.002])         # response - reference [rad]
+T_IN = 10.0                                # constant motor torque [N*m]
+STATE_DELAY_NS, COMMAND_DELAY_NS = 200_000, 300_000   # arrival after stamp; command after state
+
+
+def cubic(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    s = np.clip(t / 3.0, 0.0, 1.0)
+    return THETA * (3 * s**2 - 2 * s**3), THETA * (6 * s - 6 * s**2) / 3.0, THETA * (6 - 12 * s) / 9.0
+
+
+def bits_at(t: float) -> int:
+    return 2 if t < 1.0 else 5 if t < 2.0 else 7
+
+
+class Synth:
+    """Serializes dvsa messages with the library's typestore."""
+
+    def __init__(self) -> None:
+        self.lib = bag.TypeLibrary.for_graph()
+        self.ts = self.lib.typestore
+
+    def _t(self, ns: int) -> Any:
+        return self.ts.types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def _h(self, ns: int) -> Any:
+        return self.ts.types["std_msgs/msg/Header"](stamp=self._t(ns), frame_id="")
+
+    def joint(self, ns: int, pos: Any, vel: Any, eff: Any) -> bytes:
+        msg = self.ts.types["sensor_msgs/msg/JointState"](
+            header=self._h(ns), name=["motor", "load"], position=np.asarray(pos, float),
+            velocity=np.asarray(vel, float), effort=np.asarray(eff, float))
+        return self.ts.serialize_cdr(msg, "sensor_msgs/msg/JointState")
+
+    def actuator(self, ns: int, bits: int, step: int) -> bytes:
+        msg = self.ts.types["dvsa_interfaces/msg/ActuatorState"](
+            header=self._h(ns), bits=bits, k_eq=7.16 * bits, deflection=0.0, spring_torque=0.0,
+            engage_deflection=np.zeros(3), motor_clamped=False, load_clamped=False, watchdog_tripped=False,
+            step=step, late_steps=0, skipped_steps=0, rejected_commands=0)
+        return self.ts.serialize_cdr(msg, "dvsa_interfaces/msg/ActuatorState")
+
+    def reference(self, ns: int) -> bytes:
+        ts = self.ts.types
+        point = ts["trajectory_msgs/msg/JointTrajectoryPoint"](
+            positions=np.array([THETA, THETA]), velocities=np.zeros(2), accelerations=np.zeros(2), effort=np.zeros(0),
+            time_from_start=ts["builtin_interfaces/msg/Duration"](sec=3, nanosec=0))
+        msg = ts["trajectory_msgs/msg/JointTrajectory"](header=self._h(ns), joint_names=["motor", "load"], points=[point])
+        return self.ts.serialize_cdr(msg, "trajectory_msgs/msg/JointTrajectory")
+
+    def identification(self, ns: int) -> bytes:
+        msg = self.ts.types["dvsa_interfaces/msg/IdentificationResult"](
+            header=self._h(ns), side="motor", bits=7, k_eq=50.12, method="log_decrement", initial_condition=0.1,
+            damped_period=0.04, damped_frequency=25.0, natural_frequency=25.1, damping_ratio=0.03,
+            log_decrement=0.19, cycles=10, inertia=0.005, damping=0.05, inertia_error=0.001,
+            damping_error=float("nan"), success=True, message="ok")
+        return self.ts.serialize_cdr(msg, "dvsa_interfaces/msg/IdentificationResult")
+
+    def clock(self, ns: int) -> bytes:
+        return self.ts.serialize_cdr(self.ts.types["rosgraph_msgs/msg/Clock"](clock=self._t(ns)), "rosgraph_msgs/msg/Clock")
+
+    def clutch(self, ns: int, bits: int) -> bytes:
+        msg = self.ts.types["dvsa_interfaces/msg/ClutchState"](
+            stamp=self._t(ns), bits=bits, engaged=np.array([bool(bits >> n & 1) for n in range(3)]),
+            k_eq=7.16 * bits, schedule_stamps=[self._t(ns + 1_000_000_000)], schedule_bits=np.array([5], np.uint8))
+        return self.ts.serialize_cdr(msg, "dvsa_interfaces/msg/ClutchState")
+
+
+def synthetic_messages(synth: Synth) -> list[tuple[str, int, bytes]]:
+    """(topic, log time, CDR) of the synthetic run, in arrival order."""
+    out: list[tuple[str, int, bytes]] = [(bag.CLUTCH_STATE, T0_NS - 1_000_000, synth.clutch(T0_NS, 2)),
+                                         (bag.REFERENCE, T0_NS - 500_000, synth.reference(0)),
+                                         (bag.IDENTIFICATION, T0_NS - 400_000, synth.identification(T0_NS - 400_000)),
+                                         (bag.CLOCK, T0_NS - 300_000, synth.clock(0))]
+    t = np.arange(N) * 1e-3
+    q, w, _ = cubic(t)
+    for k in range(N):
+        ns = T0_NS + k * DT_NS
+        pos = q[k] + OFFSET
+        t_ext = 35.0 if 0.5 <= t[k] < 0.6 else 0.0  # saturated for 100 ms
+        out.append((bag.JOINT_STATES, ns + STATE_DELAY_NS, synth.joint(ns, pos, [w[k], w[k]], [T_IN, t_ext])))
+        out.append((bag.ACTUATOR_STATE, ns + STATE_DELAY_NS, synth.actuator(ns, bits_at(t[k]), k)))
+        if k == 1500:  # the plant republishes the waiting state (lockstep): same stamp, newer values
+            out.append((bag.JOINT_STATES, ns + STATE_DELAY_NS + 10, synth.joint(ns, pos, [w[k], w[k]], [T_IN, t_ext])))
+        out.append((bag.DESIRED, ns + STATE_DELAY_NS + COMMAND_DELAY_NS, synth.joint(ns, [q[k], q[k]], [w[k], w[k]], [0, 0])))
+        out.append((bag.TORQUE_COMMAND, ns + STATE_DELAY_NS + COMMAND_DELAY_NS, synth.joint(ns, [], [], [T_IN, t_ext])))
+    return out
+
+
+TYPES = {bag.JOINT_STATES: "sensor_msgs/msg/JointState", bag.TORQUE_COMMAND: "sensor_msgs/msg/JointState",
+         bag.DESIRED: "sensor_msgs/msg/JointState", bag.ACTUATOR_STATE: "dvsa_interfaces/msg/ActuatorState",
+         bag.CLUTCH_STATE: "dvsa_interfaces/msg/ClutchState", bag.REFERENCE: "trajectory_msgs/msg/JointTrajectory",
+         bag.IDENTIFICATION: "dvsa_interfaces/msg/IdentificationResult", bag.CLOCK: "rosgraph_msgs/msg/Clock"}
+
+
+def write_bag(path: Path, storage: str = "mcap", flush_every: int = 0, snapshot_after: int = 0) -> bytes | None:
+    """Write the synthetic run to ``path``; optionally flush (close a chunk / commit) every
+    ``flush_every`` messages and return the storage file's bytes after flush ``snapshot_after``."""
+    synth = Synth()
+    writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
+    writer.open()
+    conns = {name: writer.add_connection(name, msgtype, msgdef=synth.lib.msgdef(msgtype), rihs01=synth.lib.rihs01(msgtype))
+             for name, msgtype in TYPES.items()}
+    snapshot, flushes = None, 0
+    for i, (name, log_ns, data) in enumerate(synthetic_messages(synth), 1):
+        writer.write(conns[name], log_ns, data)
+        if flush_every and i % flush_every == 0:
+            storage_ = writer.storage
+            if storage == "mcap":
+                storage_.close_chunk()
+                storage_.bio.flush()
+            else:
+                storage_.conn.commit()
+            flushes += 1
+            if flushes == snapshot_after:
+                snapshot = next(p for p in path.iterdir() if p.suffix in (".mcap", ".db3")).read_bytes()
+    writer.close()
+    return snapshot
+
+
+@pytest.fixture(scope="module")
+def synthetic_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("run") / "bag"
+    write_bag(path)
+    return path
+
+
+# -- reading ----------------------------------------------------------------------------------------
+def test_read_run_gives_arrays_ordered_motor_load_and_deduplicated(synthetic_bag: Path) -> None:
+    run = bag.read_run(synthetic_bag)
+    assert not run.truncated and run.storage == "mcap"
+    assert run.counts[bag.JOINT_STATES] == N + 1       # one republished state ...
+    assert run.duplicates[bag.JOINT_STATES] == 1       # ... dropped, keeping the last copy
+    assert len(run.joint_states) == N and run.t0_ns == T0_NS
+    np.testing.assert_allclose(run.joint_states.t, np.arange(N) * 1e-3, atol=1e-12)
+    assert run.joint_states.log_ns[1500] == T0_NS + 1500 * DT_NS + STATE_DELAY_NS + 10
+    assert run.raw_joint_states[0].size == N + 1
+    q, _, _ = cubic(np.arange(N) * 1e-3)
+    np.testing.assert_allclose(run.joint_states.position, q[:, None] + OFFSET, atol=1e-15)
+    assert np.isnan(run.torque_command.position).all() and (run.torque_command.effort[:, 0] == T_IN).all()
+    assert [int(b) for b in np.unique(run.actuator_state.bits)] == [2, 5, 7]
+    (clutch,) = run.clutch_state
+    assert (clutch.bits, clutch.schedule) == (2, ((T0_NS + 1_000_000_000, 5),))
+    (ref,) = run.references
+    assert ref["joint_names"] == ["motor", "load"] and ref["points"][0]["time_from_start"] == 3.0
+    (ident,) = run.identification
+    assert (ident["side"], ident["cycles"], ident["success"]) == ("motor", 10, True) and math.isnan(ident["damping_error"])
+    assert run.counts[bag.CLOCK] == 1  # counted, not decoded
+
+
+def test_read_run_accepts_the_run_folder_and_the_storage_file(synthetic_bag: Path) -> None:
+    assert bag.read_run(synthetic_bag.parent).counts == bag.read_run(next(synthetic_bag.glob("*.mcap"))).counts
+
+
+@pytest.mark.parametrize("make", ["missing", "empty_dir", "text_file"])
+def test_not_a_bag_says_what_was_expected(tmp_path: Path, make: str) -> None:
+    path = tmp_path / "x"
+    if make == "empty_dir":
+        path.mkdir()
+    elif make == "text_file":
+        path.write_text("hello")
+    with pytest.raises(NotABagError, match="expected a rosbag2 folder"):
+        bag.read_run(path)
+
+
+def test_mcap_cut_inside_a_chunk_reads_every_complete_chunk(tmp_path: Path) -> None:
+    full = tmp_path / "full"
+    # Flush every 1000 messages (~190 ms of this run); keep the file as it was after 4 flushes.
+    after4 = write_bag(full, "mcap", flush_every=1000, snapshot_after=4)
+    after5 = write_bag(tmp_path / "again", "mcap", flush_every=1000, snapshot_after=5)
+    assert after4 is not None and after5 is not None and after5.startswith(after4)
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    # What SIGKILL leaves: 4 complete chunks and half of the fifth; no summary, footer, metadata.yaml.
+    (killed / "killed.mcap").write_bytes(after5[: len(after4) + (len(after5) - len(after4)) // 2])
+    run = bag.read_run(killed)
+    assert run.truncated
+    assert any("metadata.yaml missing" in r for r in run.truncation_reasons)
+    assert sum(run.counts.values()) == 4000, "exactly the messages of the 4 complete chunks"
+    assert run.counts[bag.CLOCK] == 1
+    complete = bag.read_run(full)
+    n = len(run.joint_states)
+    np.testing.assert_array_equal(run.joint_states.stamp_ns, complete.joint_states.stamp_ns[:n])
+
+
+def test_sqlite3_bag_without_metadata_reads_its_committed_rows(tmp_path: Path) -> None:
+    snap = write_bag(tmp_path / "full", "sqlite3", flush_every=2000, snapshot_after=2)
+    assert snap is not None
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    (killed / "killed.db3").write_bytes(snap)
+    run = bag.read_run(killed)
+    assert run.truncated and run.storage == "sqlite3"
+    assert sum(run.counts.values()) == 4000
+
+
+def test_embedded_definitions_keep_our_comments_and_rosidl_hashes() -> None:
+    lib = bag.TypeLibrary.for_graph()
+    text = lib.msgdef("dvsa_interfaces/msg/ActuatorState")
+    assert text.startswith("# Internal state of the emulated actuator")
+    assert "\nMSG: std_msgs/Header\n" in text and "\nMSG: builtin_interfaces/Time\n" in text
+    share = next((d for d in bag.interface_msg_dirs() if (d / "ActuatorState.json").is_file()), None)
+    if share is None:
+        pytest.skip("no rosidl type description JSON installed to compare hashes with")
+    for name in bag.OWN_MESSAGES:
+        rosidl = json.loads((share / f"{name}.json").read_text())["type_hashes"][0]["hash_string"]
+        assert lib.rihs01(f"dvsa_interfaces/msg/{name}") == rosidl
+
+
+# -- analysis ---------------------------------------------------------------------------------------
+def test_analyze_writes_metrics_and_figures_with_the_known_numbers(synthetic_bag: Path, tmp_path: Path) -> None:
+    result = analyze(synthetic_bag, tmp_path / "out")
+    for key in ("response", "inputs", "error", "metrics_json", "metrics_md"):
+        assert Path(result["files"][key]).stat().st_size > 1000 or key == "metrics_md"
+    saved = json.loads(Path(result["files"]["metrics_json"]).read_text())
+    assert saved["truncated"] is False
+    tr = saved["tracking"]
+    # Constant offsets of 1 and 2 mrad: RMS = max = offset.
+    assert tr["motor"]["rms_error_rad"] == pytest.approx(0.001, rel=1e-9)
+    assert tr["load"]["max_error_rad"] == pytest.approx(0.002, rel=1e-9)
+    # Motor: constant 10 N*m on a monotone 10 deg move: E = 10 * 0.1745 rad (trapezoid error ~1e-7).
+    power = saved["power"]
+    assert power["motor"]["energy_J"] == pytest.approx(T_IN * THETA, rel=1e-6)
+    assert power["motor"]["mean_power_W"] == pytest.approx(T_IN * THETA / 3.0, rel=1e-6)
+    q, _, _ = cubic(np.array([0.5, 0.6]))
+    assert power["load"]["energy_J"] == pytest.approx(35.0 * (q[1] - q[0]), rel=2e-2)  # edges: one step each
+    assert saved["torque"]["applied_saturated_s"]["T_ext"] == pytest.approx(0.1, abs=1.5e-3)
+    assert saved["torque"]["applied_peak_Nm"] == {"T_in": T_IN, "T_ext": 35.0}
+    assert [(s["from"], s["to"]) for s in saved["stiffness"]["switches"]] == [(2, 5), (5, 7)]
+    assert [s["t_s"] for s in saved["stiffness"]["switches"]] == pytest.approx([1.0, 2.0])
+    lat = saved["timing"]["command_latency"]
+    assert lat["from_state_stamp"]["p50_ms"] == pytest.approx(0.5)
+    # The republished state 1500 arrived 10 ns later, so that command's latency is 10 ns shorter.
+    assert lat["from_state_arrival"]["p50_ms"] == pytest.approx(0.3)
+    assert lat["unanswered"] == 0
+    js = saved["timing"]["joint_states"]
+    assert js["stamp"]["rate_hz"] == pytest.approx(1000.0) and js["missing_steps"] == 0
+    # The paper's "settling": the motor ends 1 mrad off a 174.5 mrad move, inside a 2 % band.
+    assert tr["motor"]["settling"]["band_rad"] == pytest.approx(0.02 * THETA)
+    assert "| energy [J] |" in Path(result["files"]["metrics_md"]).read_text()
+
+
+def test_analyze_says_when_the_bag_was_truncated(synthetic_bag: Path, tmp_path: Path) -> None:
+    cut = tmp_path / "run" / "bag"
+    cut.mkdir(parents=True)
+    mcap = next(synthetic_bag.glob("*.mcap")).read_bytes()
+    (cut / "bag.mcap").write_bytes(mcap[: len(mcap) // 2])
+    result = analyze(cut)
+    assert result["truncated"] is True and "truncated" in result["warning"]
+    assert Path(result["files"]["metrics_json"]).parent == tmp_path / "run"  # the run folder, not the bag
+    assert "Bag truncated" in Path(result["files"]["metrics_md"]).read_text()
+
+
+def test_analyze_copes_with_a_bag_of_joint_states_only(tmp_path: Path) -> None:
+    synth = Synth()
+    path = tmp_path / "only"
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        msgtype = "sensor_msgs/msg/JointState"
+        conn = writer.add_connection(bag.JOINT_STATES, msgtype, msgdef=synth.lib.msgdef(msgtype),
+                                     rihs01=synth.lib.rihs01(msgtype))
+        for k in range(100):
+            writer.write(conn, T0_NS + k * DT_NS, synth.joint(T0_NS + k * DT_NS, [0, 0], [1, 1], [2, 2]))
+    result = analyze(path)
+    assert "error" not in result["files"] and result["power"]["total"]["energy_J"] == pytest.approx(2 * 2 * 0.099)
+    shutil.rmtree(path.with_name("only-analysis"))
