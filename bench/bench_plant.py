@@ -1,0 +1,191 @@
+"""Plant benchmark: realtime rate, jitter and loss across processes; lockstep steps per second.
+
+Prints each figure with its target and writes JSON (``--json``). The host stalls, so a bare Python
+loop sleeping to absolute 1 ms deadlines runs in its own process during the realtime part and its
+inter-tick p99 is printed beside the plant's (the ratio is what we control).
+
+    .venv/bin/python bench/bench_plant.py [--seconds 30] [--json bench/results/plant.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))
+
+import rclpy  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+
+from dvsa_sim import names, qos  # noqa: E402
+from dvsa_sim.plant_node import PlantNode  # noqa: E402
+from dvsa_sim.rosutil import make_executor, to_ns  # noqa: E402
+
+BIN = Path(sys.executable).parent
+BARE_LOOP = """
+import time, sys, json
+n = int(sys.argv[1]); dt = 1e-3; t0 = time.monotonic(); ticks = []
+for k in range(1, n + 1):
+    d = t0 + k * dt - time.monotonic()
+    if d > 0: time.sleep(d)
+    ticks.append(time.monotonic())
+print(json.dumps(ticks))
+"""
+
+
+def gaps_ms(t: np.ndarray) -> dict[str, float]:
+    d = np.diff(t) * 1e3
+    return {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)), "max": float(d.max())}
+
+
+def realtime(seconds: float) -> dict:
+    bare = subprocess.Popen([sys.executable, "-c", BARE_LOOP, str(int(seconds * 1000))], stdout=subprocess.PIPE, text=True)
+    plant = subprocess.Popen([str(BIN / "plant"), "--ros-args", "-p", "mode:=realtime"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = Node("bench_listener", namespace=names.NAMESPACE, context=ctx)
+    arrivals: list[float] = []
+    stamps: list[int] = []
+
+    def on_joint(msg: JointState) -> None:
+        arrivals.append(time.monotonic())
+        stamps.append(to_ns(msg.header.stamp))
+
+    node.create_subscription(JointState, names.JOINT_STATES, on_joint, qos.STREAM)
+    ex = make_executor(ctx)
+    ex.add_node(node)
+    try:
+        deadline = time.monotonic() + 30
+        while not arrivals and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        start = time.monotonic()
+        while time.monotonic() - start < seconds:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        plant.send_signal(signal.SIGINT)
+        plant.wait(timeout=10)
+        ex.shutdown(timeout_sec=1)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    ticks = np.array(json.loads(bare.communicate(timeout=seconds + 30)[0]))
+    st = np.array(stamps)
+    first, last = st[0], st[-1]
+    expected = int(round((last - first) / 1e6)) + 1
+    arr = np.array(arrivals)
+    return {
+        "seconds": seconds,
+        "rate_hz": (len(st) - 1) / ((last - first) * 1e-9),
+        "arrival_gap_ms": gaps_ms(arr),
+        "bare_loop_gap_ms": gaps_ms(ticks),
+        "p99_ratio_to_bare_loop": gaps_ms(arr)["p99"] / gaps_ms(ticks)["p99"],
+        "received": len(st), "expected_from_stamps": expected, "lost": expected - len(set(stamps)),
+        "stamp_drift_ms": float((st[-1] - st[0]) * 1e-6 - (len(set(stamps)) - 1)),
+    }
+
+
+def lockstep_in_process(steps: int) -> float:
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    plant = PlantNode(context=ctx, parameter_overrides=[Parameter("mode", value="lockstep"), Parameter("initial_bits", value=7)])
+    node = Node("bench_commander", namespace=names.NAMESPACE, context=ctx)
+    pub = node.create_publisher(JointState, names.TORQUE_COMMAND, qos.STREAM)
+    cmd = JointState(name=["motor", "load"], effort=[0.1, 0.0])
+
+    def answer(msg: JointState) -> None:
+        cmd.header.stamp = msg.header.stamp
+        pub.publish(cmd)
+
+    node.create_subscription(JointState, names.JOINT_STATES, answer, qos.STREAM)
+    ex = make_executor(ctx)
+    ex.add_node(plant)
+    ex.add_node(node)
+    try:
+        deadline = time.monotonic() + 30
+        while plant.actuator.step_count < 10 and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        s0, t0 = plant.actuator.step_count, time.monotonic()
+        while plant.actuator.step_count < s0 + steps and time.monotonic() < deadline + 60:
+            ex.spin_once(timeout_sec=0.05)
+        rate = (plant.actuator.step_count - s0) / (time.monotonic() - t0)
+    finally:
+        ex.shutdown(timeout_sec=1)
+        plant.destroy_node()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    return rate
+
+
+def lockstep_across_processes(steps: int) -> float:
+    plant = subprocess.Popen([str(BIN / "plant"), "--ros-args", "-p", "mode:=lockstep"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = Node("bench_commander", namespace=names.NAMESPACE, context=ctx)
+    pub = node.create_publisher(JointState, names.TORQUE_COMMAND, qos.STREAM)
+    cmd = JointState(name=["motor", "load"], effort=[0.1, 0.0])
+    seen = [0, 0.0]
+
+    def answer(msg: JointState) -> None:
+        cmd.header.stamp = msg.header.stamp
+        pub.publish(cmd)
+        seen[0] += 1
+        if seen[0] == 100:
+            seen[1] = time.monotonic()
+
+    node.create_subscription(JointState, names.JOINT_STATES, answer, qos.STREAM)
+    ex = make_executor(ctx)
+    ex.add_node(node)
+    try:
+        deadline = time.monotonic() + 90
+        while seen[0] < 100 + steps and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        rate = (seen[0] - 100) / (time.monotonic() - seen[1])
+    finally:
+        plant.send_signal(signal.SIGINT)
+        plant.wait(timeout=10)
+        ex.shutdown(timeout_sec=1)
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    return rate
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--seconds", type=float, default=30.0)
+    p.add_argument("--steps", type=int, default=10000)
+    p.add_argument("--json", type=Path, default=None)
+    a = p.parse_args()
+    rt = realtime(a.seconds)
+    res = {"realtime": rt, "lockstep_steps_per_s": {"in_process": lockstep_in_process(a.steps),
+                                                     "across_processes": lockstep_across_processes(a.steps)}}
+    rows = [
+        ("realtime joint_states rate [Hz]", f"{rt['rate_hz']:.2f}", ">= 999"),
+        ("messages lost (by stamps)", str(rt["lost"]), "0"),
+        ("stamp drift vs step count [ms]", f"{rt['stamp_drift_ms']:.1f}", "0 (within 1 step)"),
+        ("inter-arrival p50 / p99 / max [ms]", "{p50:.2f} / {p99:.2f} / {max:.1f}".format(**rt["arrival_gap_ms"]), ""),
+        ("bare deadline loop p50 / p99 / max [ms]", "{p50:.2f} / {p99:.2f} / {max:.1f}".format(**rt["bare_loop_gap_ms"]), "(host floor)"),
+        ("p99 ratio plant / bare loop", f"{rt['p99_ratio_to_bare_loop']:.2f}", "<= 1.2"),
+        ("lockstep steps/s, one process", f"{res['lockstep_steps_per_s']['in_process']:.0f}", ">= 12000"),
+        ("lockstep steps/s, across processes", f"{res['lockstep_steps_per_s']['across_processes']:.0f}", ">= 2500"),
+    ]
+    w = max(len(r[0]) for r in rows)
+    for name, value, target in rows:
+        print(f"{name:<{w}}  {value:>22}  target {target}")
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
