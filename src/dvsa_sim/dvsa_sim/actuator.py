@@ -81,13 +81,7 @@ class Actuator:
     def set_bits(self, bits: int) -> None:
         """Switch all three clutches at once. A spring that engages stores phi_n = delta (eq. 3)."""
         new = model.check_bits(bits)
-        delta = self.q[0] - self.q[2]
-        was = model.engaged(self.bits)
-        for n, on in enumerate(model.engaged(new)):
-            if on and not was[n]:
-                self.phi[n] = delta
-            elif not on:
-                self.phi[n] = 0.0
+        self.phi = model.switched_rest_deflections(self.bits, new, self.phi, self.deflection)
         self.bits = new
 
     def clamp(self, joint: str) -> None:

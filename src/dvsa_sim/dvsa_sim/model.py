@@ -84,6 +84,22 @@ def engaged(bits: int) -> tuple[bool, bool, bool]:
     return tuple(bool(bits >> n & 1) for n in range(N_SPRINGS))  # type: ignore[return-value]
 
 
+def switched_rest_deflections(old_bits: int, new_bits: int, phi: np.ndarray, deflection: float) -> np.ndarray:
+    """phi after switching ``old_bits`` -> ``new_bits`` at ``deflection`` [rad] (eq. 3).
+
+    A spring that engages stores the current deflection, so it engages unloaded; one that
+    disengages forgets its rest deflection.
+    """
+    out = np.array(phi, dtype=float)
+    was = engaged(old_bits)
+    for n, on in enumerate(engaged(new_bits)):
+        if on and not was[n]:
+            out[n] = deflection
+        elif not on:
+            out[n] = 0.0
+    return out
+
+
 def spring_stiffnesses(bits: int, k0: float) -> np.ndarray:
     """Stiffness beta_n * 2**n * K0 of each spring [N*m/rad] (eq. 2 without N)."""
     return np.array([2**n * k0 if on else 0.0 for n, on in enumerate(engaged(bits))])

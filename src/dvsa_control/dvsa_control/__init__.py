@@ -1,0 +1,1 @@
+"""dvsa_control"""

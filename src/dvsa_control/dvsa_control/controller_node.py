@@ -1,0 +1,175 @@
+"""``lqr_controller`` / ``ctc_controller``: one node class driving either :class:`Controller`.
+
+Both have the same topics, so either drops in for the other (DESIGN.md). Every joint state is
+answered with a ``torque_command`` stamped with the joint state's stamp, and the sampled
+reference goes out on ``controller/desired`` (position theta_d [rad], velocity theta_d' [rad/s],
+effort = acceleration theta_d'' [rad/s^2]). Time is the joint state's stamp, never the node's
+clock, so lockstep runs are deterministic. Callbacks convert messages and call the pure core.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+from dvsa_interfaces.msg import ActuatorState, ClutchState
+from dvsa_sim import names, qos
+from dvsa_sim.clutch import ClutchPlan
+from dvsa_sim.commands import order_by_joint
+from dvsa_sim.errors import DvsaInputError
+from dvsa_sim.model import JOINTS
+from dvsa_sim.plant_node import declare_physics
+from dvsa_sim.rosutil import declare, run_node, to_ns
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from .controller import KINDS, Clutch, ReferenceHolder
+from .ctc import DEFAULT_KD, DEFAULT_KP, ComputedTorque, check_gains
+from .errors import TrajectoryError
+from .lqr import DEFAULT_Q, DEFAULT_R, LqrServo, weight_matrix
+from .trajectory import CubicTrajectory
+
+NODE_NAMES = {"lqr": names.LQR_CONTROLLER, "ctc": names.CTC_CONTROLLER}
+
+
+def declare_numbers(node: Node, name: str, default: Sequence[float], description: str) -> np.ndarray:
+    """Declare a read-only parameter that may be a number or a list of numbers; return it as floats."""
+    desc = ParameterDescriptor(description=description, read_only=True, dynamic_typing=True)
+    value = node.declare_parameter(name, list(default), desc).value
+    try:
+        return np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"parameter {name!r} must be a number or a list of numbers, got {value!r}") from None
+
+
+class ControllerNode(Node):
+    """The tracking controller node; ``kind`` is ``lqr`` or ``ctc``."""
+
+    def __init__(self, kind: str, **kwargs: Any) -> None:
+        if kind not in KINDS:
+            raise ValueError(f"controller kind must be one of {', '.join(KINDS)}, got {kind!r}")
+        kwargs.setdefault("namespace", names.NAMESPACE)
+        super().__init__(NODE_NAMES[kind], **kwargs)
+        self.kind = kind
+        params = declare_physics(self)
+        self.dt = declare(self, "dt", 0.001, "controller period = plant step [s] (the LQR is designed for it)",
+                          minimum=1e-5, maximum=0.1)
+        self.min_subscribers = declare(
+            self, "min_subscribers", 0, "answer states only once torque_command has this many matched "
+            "subscribers (e.g. 2: plant and recorder), so a fast lockstep run loses no command", minimum=0)
+        underactuated = declare(self, "underactuated", False,
+                                "T_ext is not ours: command T_in only (T_ext = 0) and track theta_L")
+        warn = self.get_logger().warning
+        if kind == "lqr":
+            q_w = weight_matrix(declare_numbers(self, "Q", DEFAULT_Q, "LQR Q over [theta_m, theta_m', theta_L, "
+                                                "theta_L', xi_m, xi_L]: 6 diagonal or 36 row-major entries"), 6, "Q")
+            r_w = weight_matrix(declare_numbers(self, "R", DEFAULT_R, "LQR R over [T_in, T_ext] [1/(N*m)^2]: "
+                                                "2 diagonal or 4 row-major entries"), 2, "R")
+            self.controller: LqrServo | ComputedTorque = LqrServo(params, self.dt, q_w, r_w, underactuated, warn)
+        else:
+            kp, kd = check_gains(
+                declare_numbers(self, "kp", DEFAULT_KP, "CTC proportional gain [1/s^2]: scalar or [motor, load]"),
+                declare_numbers(self, "kd", DEFAULT_KD, "CTC derivative gain [1/s]: scalar or [motor, load]"))
+            self.controller = ComputedTorque(params, kp, kd, self.dt, underactuated, warn)
+        self.holder = ReferenceHolder()
+        self.plan: ClutchPlan | None = None
+        self._plant_clutch: tuple[int, Clutch] | None = None  # (stamp ns, clutch) of the latest actuator_state
+        self.clutch: Clutch | None = None
+        self.refused_references = 0
+        self._command = JointState(name=list(JOINTS))
+        self._desired = JointState(name=list(JOINTS))
+        self._command_pub = self.create_publisher(JointState, names.TORQUE_COMMAND, qos.STREAM)
+        self._desired_pub = self.create_publisher(JointState, names.DESIRED, qos.STREAM)
+        self.create_subscription(JointState, names.JOINT_STATES, self._on_joint_state, qos.STREAM)
+        self.create_subscription(ActuatorState, names.ACTUATOR_STATE, self._on_actuator_state, qos.STREAM)
+        self.create_subscription(ClutchState, names.CLUTCH_STATE, self._on_clutch_state, qos.LATCHED)
+        self.create_subscription(JointTrajectory, names.REFERENCE, self._on_reference, qos.LATCHED)
+        self._log_design(params, underactuated)
+
+    def _log_design(self, params: Any, underactuated: bool) -> None:
+        log = self.get_logger()
+        mode = "underactuated (T_in only, tracks theta_L)" if underactuated else "fully actuated"
+        log.info(f"{self.kind} controller, {mode}, dt {self.dt * 1e3:g} ms, limit {params.torque_limit:g} N*m, "
+                 f"I_m {params.motor_inertia:g}, I_L {params.load_inertia:g}, B_m {params.motor_damping:g}, "
+                 f"B_L {params.load_damping:g}, N {params.gear_ratio:g}, K0 {params.k0:g}")
+        c = self.controller
+        if isinstance(c, LqrServo):
+            for bits, g in c.gains.items():
+                if g is None:
+                    log.warning(f"bits {bits}: no gains ({c.unavailable[bits]})")
+                    continue
+                slowest = float(np.max(np.abs(g.poles)))
+                log.info(f"bits {bits}: K = {np.round(g.K, 3).tolist()}, K_I = {np.round(g.K_I, 1).tolist()}, "
+                         f"slowest pole |z| {slowest:.5f} ({np.log(slowest) / self.dt:.1f} 1/s)")
+        else:
+            log.info(f"kp = {c.kp.tolist()} 1/s^2, kd = {c.kd.tolist()} 1/s; K_hat = N K_eq(bits) [[1, -1], [-1, 1]], "
+                     f"N K_eq = {[round(c.stiffness(b), 3) for b in range(8)]} N*m/rad for bits 0..7")
+
+    # -- inputs ----------------------------------------------------------------------------------
+    def _on_actuator_state(self, msg: ActuatorState) -> None:
+        self._plant_clutch = (to_ns(msg.header.stamp), Clutch(int(msg.bits), np.array(msg.engage_deflection, dtype=float)))
+
+    def _on_clutch_state(self, msg: ClutchState) -> None:
+        self.plan = ClutchPlan(int(msg.bits), to_ns(msg.stamp) * 1e-9,
+                               tuple((to_ns(t) * 1e-9, int(b)) for t, b in zip(msg.schedule_stamps, msg.schedule_bits)))
+
+    def _on_reference(self, msg: JointTrajectory) -> None:
+        try:
+            trajectory = CubicTrajectory.from_message(msg)
+        except TrajectoryError as exc:
+            self.refused_references += 1
+            self.get_logger().warning(f"reference refused, keeping the last valid one: {exc}")
+            return
+        start_ns = to_ns(msg.header.stamp)
+        self.holder.set(trajectory, start_ns * 1e-9 if start_ns else None)
+        self.get_logger().info(f"reference: {len(trajectory.times)} waypoints over {trajectory.duration:g} s, "
+                               + (f"from t = {start_ns * 1e-9:.3f} s" if start_ns else "from the next joint state"))
+
+    def _clutch_at(self, stamp_ns: int, q: np.ndarray) -> Clutch | None:
+        """The plant's clutches at this stamp: its actuator_state if of this stamp, else the plan (eq. 3)."""
+        if self._plant_clutch is not None and self._plant_clutch[0] == stamp_ns:
+            self.clutch = self._plant_clutch[1]
+        elif self.plan is not None:
+            bits = self.plan.bits_at(stamp_ns * 1e-9, tolerance=0.5 * self.dt)
+            base = self.clutch or (self._plant_clutch[1] if self._plant_clutch else Clutch(self.plan.bits))
+            self.clutch = base if base.bits == bits else base.switched(bits, float(q[0] - q[2]))
+        elif self._plant_clutch is not None:
+            self.clutch = self._plant_clutch[1]
+        return self.clutch
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        if self._command_pub.get_subscription_count() < self.min_subscribers:
+            return  # lockstep: the plant announces the waiting state again
+        try:
+            pos = order_by_joint(msg.name, msg.position, "joint_states position")
+            vel = order_by_joint(msg.name, msg.velocity, "joint_states velocity")
+        except DvsaInputError as exc:
+            self.get_logger().warning(f"joint state ignored: {exc}", throttle_duration_sec=1.0)
+            return
+        stamp_ns = to_ns(msg.header.stamp)
+        t = stamp_ns * 1e-9
+        q = np.array([pos[0], vel[0], pos[1], vel[1]])
+        ref = self.holder.sample(t, q)
+        clutch = self._clutch_at(stamp_ns, q)
+        if clutch is None:
+            self.get_logger().warning("no actuator_state or clutch_state yet: commanding zero torque",
+                                      throttle_duration_sec=1.0)
+            torque = np.zeros(2)
+        else:
+            torque = self.controller.update(t, q, ref, clutch)
+        self._command.header.stamp = msg.header.stamp
+        self._command.effort = torque.tolist()
+        self._command_pub.publish(self._command)
+        d = self._desired
+        d.header.stamp = msg.header.stamp
+        d.position, d.velocity, d.effort = ref.position.tolist(), ref.velocity.tolist(), ref.acceleration.tolist()
+        self._desired_pub.publish(d)
+
+
+def lqr_main(args: list[str] | None = None) -> int:
+    return run_node(lambda: ControllerNode("lqr"), args)
+
+
+def ctc_main(args: list[str] | None = None) -> int:
+    return run_node(lambda: ControllerNode("ctc"), args)

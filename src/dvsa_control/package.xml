@@ -1,0 +1,22 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>dvsa_control</name>
+  <version>0.1.0</version>
+  <description>Tracking control of the DVSA: cubic trajectories, the gain-scheduled LQR type-one servo (paper eqs. 16-23) and computed-torque control (eqs. 24-28), pure design code and one controller node.</description>
+  <maintainer email="dvsa@example.com">dvsa developers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>dvsa_interfaces</exec_depend>
+  <exec_depend>dvsa_sim</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-control</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

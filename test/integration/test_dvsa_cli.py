@@ -1,0 +1,102 @@
+"""The ``dvsa`` command as a user runs it: scenario, paper, analyze and their bad input."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dvsa_bringup.bag import read_run
+
+DVSA = [sys.executable, "-m", "dvsa_bringup"]
+WALL = 240  # s: a bound for a whole short run on a loaded 2-core host
+
+
+def dvsa(*args: str, cwd: Path, timeout: float = WALL) -> subprocess.CompletedProcess:
+    return subprocess.run([*DVSA, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout,
+                          env=dict(os.environ), stdin=subprocess.DEVNULL)
+
+
+def leftover_processes(marker: str) -> list[str]:
+    """Processes whose command line mentions ``marker`` (our tmp folder): there must be none."""
+    out = subprocess.run(["pgrep", "-af", marker], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines() if "pgrep" not in line]
+
+
+def only_run(runs: Path) -> Path:
+    found = [p for p in runs.iterdir() if p.is_dir()]
+    assert len(found) == 1, found
+    return found[0]
+
+
+def test_scenario_records_every_step_tracks_and_leaves_nothing_running(tmp_path):
+    result = dvsa("--runs", str(tmp_path / "runs"), "scenario", "smoke", cwd=tmp_path)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    run_dir = only_run(tmp_path / "runs")
+    run = read_run(run_dir / "bag")
+    assert not run.truncated
+    # Lockstep, 0.6 s at 1 kHz: every stamp 0..600 ms is in the bag exactly once after de-duplication.
+    steps = np.round(run.joint_states.stamp_ns / 1e6).astype(int)
+    assert steps[0] == 0 and steps[-1] >= 600 and np.all(np.diff(steps) == 1)
+    # The controller answered every state but the last one recorded before it stopped.
+    assert len(run.torque_command) >= 600
+    # A 2 deg cubic in 0.5 s: LQR (integral servo) keeps both joints within 0.1 deg RMS of it.
+    summary = (run_dir / "metrics.json").read_text()
+    import json
+
+    tracking = json.loads(summary)["tracking"]
+    for axis in ("motor", "load"):
+        assert tracking[axis]["rms_error_deg"] < 0.1, tracking
+    assert any(run_dir.glob("*.png")), "figures missing"
+    assert leftover_processes(str(tmp_path)) == []
+
+
+def test_unknown_scenario_lists_the_valid_ones(tmp_path):
+    result = dvsa("--runs", str(tmp_path / "runs"), "scenario", "no-such", cwd=tmp_path, timeout=60)
+    assert result.returncode == 2
+    assert "unknown scenario 'no-such'" in result.stderr and "paper-lqr-bits7" in result.stderr
+
+
+def test_malformed_scenario_file_names_the_key_and_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("scenarios:\n  x:\n    controller: pid\n    stiffness: {bits: 7}\n    duration: 1\n"
+                   "    trajectory: [{time: 0, motor: 0, load: 0}, {time: 1, motor: 1, load: 1}]\n")
+    result = dvsa("--runs", str(tmp_path / "runs"), "scenario", "x", "--scenarios", str(bad), cwd=tmp_path, timeout=60)
+    assert result.returncode == 2
+    assert "'controller' (line 3)" in result.stderr and "lqr, ctc" in result.stderr
+
+
+def test_analyze_refuses_a_path_that_is_not_a_bag(tmp_path):
+    (tmp_path / "notabag").mkdir()
+    result = dvsa("analyze", str(tmp_path / "notabag"), cwd=tmp_path, timeout=60)
+    assert result.returncode != 0 and "bag" in result.stderr.lower()
+
+
+def test_unwritable_output_folder_is_an_error(tmp_path):
+    if os.geteuid() == 0:
+        target = "/proc/dvsa-runs"  # not creatable even for root
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir(mode=0o500)
+        target = str(ro / "runs")
+    result = dvsa("--runs", target, "scenario", "smoke", cwd=tmp_path, timeout=60)
+    assert result.returncode == 2 and "output folder" in result.stderr
+
+
+@pytest.mark.slow
+def test_paper_with_a_short_configuration_writes_every_table_and_figure(tmp_path):
+    result = dvsa("--runs", str(tmp_path / "runs"), "paper", "--only", "paper-lqr-bits7", "paper-ctc-bits7",
+                  "--bits", "7", "--record-duration", "1.0", cwd=tmp_path, timeout=2 * WALL)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    run_dir = only_run(tmp_path / "runs")
+    report = (run_dir / "report.md").read_text()
+    for heading in ("Table 2", "Table 3", "Table 4", "Tracking", "Figures", "What differs"):
+        assert heading in report, heading
+    assert (run_dir / "identified_params.yaml").is_file()
+    for name in ("paper-lqr-bits7", "paper-ctc-bits7"):
+        assert list((run_dir / name).glob("*.png")), f"no figures for {name}"
+        assert f"]({name}/" in report
+    assert leftover_processes(str(tmp_path)) == []

@@ -1,0 +1,93 @@
+"""Cubic trajectory planning (paper 5.2) and the reference a controller holds (pure, no ROS)."""
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from dvsa_control.controller import ReferenceHolder
+from dvsa_control.errors import (MismatchedLengthError, NonFiniteError, NonIncreasingTimeError, TrajectoryError,
+                                 UnknownJointError)
+from dvsa_control.trajectory import PAPER_ANGLE, CubicTrajectory, cubic, paper_reference
+
+
+def poly(a: np.ndarray, s: float) -> tuple[float, float]:
+    return a[0] + a[1] * s + a[2] * s**2 + a[3] * s**3, a[1] + 2 * a[2] * s + 3 * a[3] * s**2
+
+
+@pytest.mark.parametrize("t0, q0, v0, t1, q1, v1", [(0, 0, 0, 3, PAPER_ANGLE, 0), (1.5, -0.2, 0.4, 2.0, 0.3, -1.0)])
+def test_cubic_hits_its_endpoints_and_velocities_to_1e_12(t0, q0, v0, t1, q1, v1):
+    a = cubic(t0, q0, v0, t1, q1, v1)
+    assert np.allclose(poly(a, 0.0), (q0, v0), atol=1e-12)
+    assert np.allclose(poly(a, t1 - t0), (q1, v1), atol=1e-12)
+
+
+def test_paper_cubic_is_3_delta_s2_minus_2_delta_s3_with_peak_speed_at_mid_time():
+    ref = paper_reference()
+    pos, vel, acc = ref.sample(1.5)
+    assert pos == pytest.approx([PAPER_ANGLE / 2] * 2, abs=1e-15)
+    assert vel == pytest.approx([1.5 * PAPER_ANGLE / 3.0] * 2, rel=1e-12)  # 1.5 delta / T
+    assert acc == pytest.approx([0.0, 0.0], abs=1e-12)
+    assert ref.reference(1.0).jerk == pytest.approx([-12 * PAPER_ANGLE / 27] * 2, rel=1e-12)
+
+
+def test_trajectory_holds_first_point_before_and_last_point_after_at_rest():
+    traj = CubicTrajectory([0.5, 1.0, 2.0], [[0, 0], [0.1, -0.1], [0.2, 0.3]], [[0, 0], [0.2, 0.1], [0, 0]])
+    for t, expect in ((-1.0, [0, 0]), (0.5, [0, 0]), (2.0, [0.2, 0.3]), (9.0, [0.2, 0.3])):
+        pos, vel, acc = traj.sample(t)
+        assert pos.tolist() == pytest.approx(expect) and vel.tolist() == [0, 0] and acc.tolist() == [0, 0]
+    # Interior waypoints are hit with their velocities, from either side (C1 continuity).
+    for eps in (-1e-9, 1e-9):
+        pos, vel, _ = traj.sample(1.0 + eps)
+        assert pos == pytest.approx([0.1, -0.1], abs=1e-8) and vel == pytest.approx([0.2, 0.1], abs=1e-7)
+
+
+def test_columns_follow_joint_names_in_any_order():
+    traj = CubicTrajectory([0, 1], [[1.0, 2.0], [3.0, 4.0]], joint_names=["load", "motor"])
+    assert traj.sample(5.0)[0].tolist() == [4.0, 3.0]  # [motor, load]
+
+
+@pytest.mark.parametrize("kwargs, error, words", [
+    (dict(times=[0, 1], positions=[[0, 0]]), MismatchedLengthError, "1 rows of positions for 2"),
+    (dict(times=[0, 1], positions=[[0, 0], [1]]), MismatchedLengthError, "positions[1] has 1 entries"),
+    (dict(times=[0, 1], positions=[[0, 0], [1, 1]], velocities=[[0, 0]]), MismatchedLengthError, "velocities"),
+    (dict(times=[0, 1, 1], positions=[[0, 0]] * 3), NonIncreasingTimeError, "times[2] = 1.0 s <= times[1]"),
+    (dict(times=[2, 1], positions=[[0, 0]] * 2), NonIncreasingTimeError, "strictly increasing"),
+    (dict(times=[-1, 1], positions=[[0, 0]] * 2), NonIncreasingTimeError, "negative"),
+    (dict(times=[0, 1], positions=[[0, 0]] * 2, joint_names=["motor", "elbow"]), UnknownJointError, "'elbow'"),
+    (dict(times=[0, 1], positions=[[0, 0]] * 2, joint_names=["motor", "motor"]), UnknownJointError, "exactly once"),
+    (dict(times=[0, 1], positions=[[0, 0], [math.nan, 0]]), NonFiniteError, "positions must be finite"),
+    (dict(times=[0, math.inf], positions=[[0, 0]] * 2), NonFiniteError, "times must be finite"),
+    (dict(times=[], positions=[]), MismatchedLengthError, "at least one waypoint"),
+])
+def test_invalid_trajectories_raise_named_errors_that_say_what_is_wrong(kwargs, error, words):
+    with pytest.raises(error) as info:
+        CubicTrajectory(**kwargs)
+    assert words in str(info.value)
+    assert isinstance(info.value, TrajectoryError)
+
+
+def message(names, points):
+    return SimpleNamespace(joint_names=names, points=[
+        SimpleNamespace(time_from_start=SimpleNamespace(sec=int(t), nanosec=int(round((t % 1) * 1e9))),
+                        positions=p, velocities=v) for t, p, v in points])
+
+
+def test_from_a_joint_trajectory_message_with_empty_velocities_meaning_zero():
+    traj = CubicTrajectory.from_message(message(["motor", "load"], [(0, [0, 0], []), (2.5, [0.1, 0.2], [])]))
+    assert traj.times.tolist() == [0.0, 2.5]
+    assert traj.sample(1.25)[0] == pytest.approx([0.05, 0.1])
+
+
+def test_a_message_with_mismatched_point_lengths_is_refused():
+    with pytest.raises(MismatchedLengthError, match=r"points\[1\].positions has 1 entries for 2 joint_names"):
+        CubicTrajectory.from_message(message(["motor", "load"], [(0, [0, 0], []), (1, [0.1], [])]))
+
+
+def test_reference_holder_holds_the_first_measured_position_then_starts_on_the_next_sample():
+    holder = ReferenceHolder()
+    assert holder.sample(0.0, [0.3, 0.0, -0.1, 0.0]).position.tolist() == [0.3, -0.1]
+    assert holder.sample(0.1, [0.5, 0.0, 0.5, 0.0]).position.tolist() == [0.3, -0.1]  # still the first
+    holder.set(paper_reference(), None)  # stamp zero: start at the next sample
+    assert holder.sample(2.0, [0.0] * 4).position.tolist() == [0.0, 0.0]
+    assert holder.sample(3.5, [0.0] * 4).position == pytest.approx([PAPER_ANGLE / 2] * 2)
