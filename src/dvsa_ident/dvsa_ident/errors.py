@@ -32,3 +32,16 @@ class ZeroStiffnessError(IdentificationError):
             msg = (f"stiffness N*K_eq must be finite and > 0 N*m/rad, got {stiffness!r}; "
                    "K_eq = 0 (bits 0) has no oscillation to identify")
         super().__init__(msg)
+
+
+
+class ExperimentError(RuntimeError):
+    """An experiment step on the graph failed: a service refused, timed out or is missing."""
+
+
+class PlanError(ValueError):
+    """An experiment that cannot be run as planned (bits 0, an initial condition out of range...)."""
+
+
+class OutputError(OSError):
+    """The identified parameters could not be written (folder not writable, path is a folder...)."""

@@ -72,6 +72,7 @@ class PlantNode(Node):
         self.actuator = Actuator(params, dt, bits=bits, backlash_substeps=substeps)
         self.plan = ClutchPlan(bits)
         self._rng = np.random.default_rng(seed)
+        self._noise_step, self._noise = -1, np.zeros(2)
         self._lock = threading.RLock()
         self._dt_ns = int(round(dt * 1e9))
         self._stamp_ns = 0
@@ -180,7 +181,10 @@ class PlantNode(Node):
             res = 2 * np.pi / self.encoder_counts
             x = np.round(x / res) * res
         if self.angle_noise:
-            x = x + self._rng.normal(0.0, self.angle_noise, 2)
+            step = self.actuator.step_count
+            if step != self._noise_step:  # one draw per step: a re-sent state reuses it (reproducible runs)
+                self._noise_step, self._noise = step, self._rng.normal(0.0, self.angle_noise, 2)
+            x = x + self._noise
         return x.tolist()
 
     def _realtime_loop(self) -> None:

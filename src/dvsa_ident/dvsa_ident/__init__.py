@@ -1,0 +1,1 @@
+"""dvsa_ident: identification of the DVSA inertias and dampings from clamped ringdowns."""
