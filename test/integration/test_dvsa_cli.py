@@ -100,3 +100,42 @@ def test_paper_with_a_short_configuration_writes_every_table_and_figure(tmp_path
         assert list((run_dir / name).glob("*.png")), f"no figures for {name}"
         assert f"]({name}/" in report
     assert leftover_processes(str(tmp_path)) == []
+
+
+def test_up_runs_until_sigint_then_stops_every_node_with_the_bag_closed(tmp_path):
+    import signal
+    import time
+
+    runs = tmp_path / "runs"
+    proc = subprocess.Popen([*DVSA, "--runs", str(runs), "up", "--controller", "ctc"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        lines = []
+        deadline = time.monotonic() + WALL
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            lines.append(line)
+            if "graph up" in line or not line:
+                break
+        assert any("graph up" in line for line in lines), "".join(lines)
+        time.sleep(2.0)  # two seconds of realtime at 1 kHz
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
+    assert proc.returncode == 0, "".join(lines) + out
+    assert "bag closed" in out
+    run = read_run(only_run(runs) / "bag")
+    assert not run.truncated and len(run.joint_states) > 1000 and len(run.torque_command) > 1000
+    assert leftover_processes(str(tmp_path)) == []
+
+
+def test_a_node_that_fails_to_start_is_named_and_nothing_is_left_running(tmp_path):
+    bad = tmp_path / "bad_params.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    dt: -1.0\n")
+    result = dvsa("--runs", str(tmp_path / "runs"), "up", "--params-file", str(bad), cwd=tmp_path, timeout=WALL)
+    assert result.returncode == 1
+    assert "exited with code 1" in result.stderr and "dt" in result.stderr
+    assert leftover_processes(str(tmp_path)) == []

@@ -134,7 +134,12 @@ def write_report(run_dir: Path, results: Sequence[Any], summaries: Mapping[str, 
         "- Our identification is noise-free and refines peaks to sub-sample accuracy, so its errors are far "
         "below the paper's (up to 0.56 %); the paper's Tables 2–3 also label a row with bits 000, which has "
         "no spring and therefore no ringdown.",
-        "- The LQR here is a discrete design (dlqr at the 1 kHz step the plant holds each command for).", "",
+        "- The LQR here is a discrete design (dlqr at the 1 kHz step the plant holds each command for).",
+        "- Energy: with loaded springs the energy is almost all the work of deflecting them, which any controller "
+        "that tracks the same reference must do, so LQR and CTC come out within a few percent of each other; "
+        "without load the exact-model CTC needs only the feedforward torque while the LQR servo, which has no "
+        "feedforward, spends extra torque correcting its lag. The paper's \"LQR spends less\" depends on its "
+        "unpublished Q, R, kp, kd; with our tuning (high Q, as the paper says) it does not hold.", "",
         "## Figures (like the paper's Figures 4–11)", "", *figures, "",
     ]
     path = run_dir / "report.md"
