@@ -68,6 +68,7 @@ class NodeProcess:
     log_path: Path
     proc: subprocess.Popen | None = None
     expected_exit: bool = False
+    interrupted: bool = False
     _log: Any = field(default=None, repr=False)
 
     def start(self, env: dict[str, str]) -> None:
@@ -87,17 +88,29 @@ class NodeProcess:
             return "(no log)"
         return "\n".join(text.splitlines()[-lines:])
 
+    def interrupt(self) -> None:
+        """Send SIGINT (Ctrl-C) without waiting."""
+        if self.proc is not None and self.proc.poll() is None and not self.interrupted:
+            self.interrupted = True
+            try:
+                os.killpg(self.proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+
     def stop(self, timeout: float = 15.0) -> int | None:
         """SIGINT (Ctrl-C), then SIGTERM, then SIGKILL; returns the exit code."""
         if self.proc is None:
             return None
+        # A second SIGINT could cut a node's own orderly shutdown short: send it once only.
         for sig, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
             if self.proc.poll() is not None:
                 break
-            try:
-                os.killpg(self.proc.pid, sig)
-            except ProcessLookupError:
-                break
+            if sig != signal.SIGINT or not self.interrupted:
+                self.interrupted = self.interrupted or sig == signal.SIGINT
+                try:
+                    os.killpg(self.proc.pid, sig)
+                except ProcessLookupError:
+                    break
             try:
                 self.proc.wait(timeout=wait)
             except subprocess.TimeoutExpired:
@@ -133,15 +146,18 @@ class Graph:
             if not node.expected_exit and node.proc is not None and node.proc.poll() is not None:
                 raise NodeDied(node.name, node.proc.returncode, node.tail())
 
-    def stop(self, order: Iterable[str] | None = None) -> dict[str, int | None]:
-        """Stop nodes in ``order`` (default: reverse start order, so the first started ends last)."""
-        names = [n for n in (order or ()) if n in self.nodes]
-        names += [n for n in reversed(self.nodes) if n not in names]
-        codes = {}
-        for name in names:
-            node = self.nodes[name]
-            node.expected_exit = True
-            codes[name] = node.stop()
+    def stop(self, stages: Iterable[Iterable[str]] | None = None) -> dict[str, int | None]:
+        """Stop nodes stage by stage (those of one stage together); unlisted ones last, newest first."""
+        listed = [[n for n in stage if n in self.nodes] for stage in (stages or ())]
+        seen = {n for stage in listed for n in stage}
+        listed += [[n] for n in reversed(self.nodes) if n not in seen]
+        codes: dict[str, int | None] = {}
+        for stage in listed:
+            for name in stage:
+                self.nodes[name].expected_exit = True
+                self.nodes[name].interrupt()
+            for name in stage:
+                codes[name] = self.nodes[name].stop()
         return codes
 
     def __enter__(self) -> "Graph":

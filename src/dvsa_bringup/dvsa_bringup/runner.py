@@ -16,7 +16,7 @@ from .supervisor import Supervisor, wall_bound
 
 CONTROLLER_EXE = {"lqr": names.LQR_CONTROLLER, "ctc": names.CTC_CONTROLLER}
 # Stop order: whoever commands first, the recorder last so it keeps every message.
-STOP_ORDER = ("identifier", "lqr_controller", "ctc_controller", "clutch_manager", "plant", "recorder")
+STOP_ORDER = (("identifier", "lqr_controller", "ctc_controller"), ("clutch_manager", "plant"), ("recorder",))
 
 
 @dataclass
@@ -124,7 +124,7 @@ def run_up(controller: str, mode: str, run_dir: Path, params_files: Sequence[Pat
             sup.wait_nodes([ctrl])
             say(f"graph up ({mode}, {controller}); recording to {bag}; logs in {run_dir / 'logs'}. Ctrl-C stops.")
             sup.wait(flag.is_set, float("inf"), "Ctrl-C")
-            say("stopping: " + ", ".join(n for n in STOP_ORDER if n in graph.nodes))
+            say("stopping: " + ", ".join(n for stage in STOP_ORDER for n in stage if n in graph.nodes))
             codes = graph.stop(STOP_ORDER)
             say("stopped: " + ", ".join(f"{n} ({c})" for n, c in codes.items()) + f"; bag closed: {bag}")
     finally:
