@@ -27,13 +27,12 @@ def run_paper(args: argparse.Namespace) -> int:
         raise scenarios.ScenarioError(f"unknown scenarios {unknown}; valid: {', '.join(sorted(table))}")
     run_dir = new_run_dir(args.runs, "paper")
     console.print(f"[bold]dvsa paper[/] -> {run_dir}")
-    ident_params: dict[str, Any] = {}
-    if args.record_duration is not None:
-        ident_params["record_duration"] = args.record_duration
+    # 2 s of ringdown still gives 11-63 cycles per configuration (bits 1 load side is the fewest).
+    record = float(args.record_duration or 2.0)
+    ident_params: dict[str, Any] = {"record_duration": record}
     if args.bits:
         ident_params["bits_levels"] = list(args.bits)
     expected = 2 * len(args.bits or range(1, 8))
-    record = float(args.record_duration or 3.0)
     # Progress weights in seconds of graph time; lockstep runs them at a roughly constant rate.
     weights = {"identification": expected * record, **{n: table[n].duration for n in names}}
     summaries: dict[str, dict[str, Any]] = {}
