@@ -188,7 +188,7 @@ def test_bad_torque_commands_are_counted_and_ignored(graph, name, call):
     assert spin_until(ex, lambda: len(probe.joints) > 5, WAIT)
     call(probe)
     assert spin_until(ex, lambda: plant.rejected == 1, WAIT), name
-    assert spin_until(ex, lambda: probe.states[-1].rejected_commands == 1, WAIT)
+    assert spin_until(ex, lambda: probe.states and probe.states[-1].rejected_commands == 1, WAIT)
     assert all(j.effort[0] == 0.0 for j in probe.joints[-5:])
     n = len(probe.joints)
     assert spin_until(ex, lambda: len(probe.joints) > n + 10, WAIT)  # still publishing

@@ -151,7 +151,8 @@ class PlantNode(Node):
                 self.get_logger().info(f"lockstep: a command arrived, stepping again from t = {self._stamp_ns * 1e-9:.3f} s")
         s = self.actuator.snapshot()
         stamp = from_ns(self._stamp_ns, Time())
-        if self._clock_pub is not None:
+        # Serializing for nobody costs a third of a lockstep step: skip topics without subscribers.
+        if self._clock_pub is not None and self._clock_pub.get_subscription_count():
             self._clock_msg.clock = stamp
             self._clock_pub.publish(self._clock_msg)
         m = self._state_msg
@@ -163,7 +164,8 @@ class PlantNode(Node):
         if self.scheduler is not None:
             m.late_steps, m.skipped_steps = self.scheduler.late_steps, self.scheduler.skipped_steps
         m.rejected_commands = self.rejected
-        self._state_pub.publish(m)
+        if self._state_pub.get_subscription_count():
+            self._state_pub.publish(m)
         j = self._joint_msg
         j.header.stamp = stamp
         j.position = self._measure(s.position)
