@@ -48,6 +48,15 @@ def gaps_ms(t: np.ndarray) -> dict[str, float]:
     return {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)), "max": float(d.max())}
 
 
+def stop_plant_and_listener(plant: subprocess.Popen, ex, node: Node, ctx) -> None:
+    """Ctrl-C the plant process, then tear down this process's node and context."""
+    plant.send_signal(signal.SIGINT)
+    plant.wait(timeout=10)
+    ex.shutdown(timeout_sec=1)
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
 def realtime(seconds: float) -> dict:
     bare = subprocess.Popen([sys.executable, "-c", BARE_LOOP, str(int(seconds * 1000))], stdout=subprocess.PIPE, text=True)
     plant = subprocess.Popen([str(BIN / "plant"), "--ros-args", "-p", "mode:=realtime"],
@@ -73,11 +82,7 @@ def realtime(seconds: float) -> dict:
         while time.monotonic() - start < seconds:
             ex.spin_once(timeout_sec=0.05)
     finally:
-        plant.send_signal(signal.SIGINT)
-        plant.wait(timeout=10)
-        ex.shutdown(timeout_sec=1)
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+        stop_plant_and_listener(plant, ex, node, ctx)
     ticks = np.array(json.loads(bare.communicate(timeout=seconds + 30)[0]))
     st = np.array(stamps)
     first, last = st[0], st[-1]
@@ -152,11 +157,7 @@ def lockstep_across_processes(steps: int) -> float:
             ex.spin_once(timeout_sec=0.05)
         rate = (seen[0] - 100) / (time.monotonic() - seen[1])
     finally:
-        plant.send_signal(signal.SIGINT)
-        plant.wait(timeout=10)
-        ex.shutdown(timeout_sec=1)
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+        stop_plant_and_listener(plant, ex, node, ctx)
     return rate
 
 
