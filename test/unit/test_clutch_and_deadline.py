@@ -63,3 +63,24 @@ def test_scheduler_does_nothing_before_the_next_deadline():
     s = DeadlineScheduler(DT, t0=0.0)
     s.due(0.0)
     assert s.due(0.0009) == 0
+
+
+def test_scheduler_behind_counts_due_steps_without_running_them():
+    s = DeadlineScheduler(0.001, 0.0, max_catch_up=50)
+    assert s.behind(0.0105) == 11 and s.steps == 0  # steps 0..10 are due, none run
+    s.due(0.0105)
+    assert s.behind(0.0105) == 0 and s.behind(0.0115) == 1
+
+
+def test_sixty_seconds_of_fake_clock_with_stalls_accounts_for_every_step():
+    """Steps run + skipped = elapsed / dt exactly, whatever the wake-up pattern (no drift)."""
+    import numpy as np
+
+    rng = np.random.default_rng(3)
+    s = DeadlineScheduler(0.001, 0.0, max_catch_up=200)
+    now, run = 0.0, 0
+    while now < 60.0:
+        now += float(rng.choice([0.001, 0.0013, 0.004, 0.05, 0.3], p=[0.9, 0.05, 0.03, 0.015, 0.005]))
+        run += s.due(now)
+    assert run + s.skipped_steps + s.behind(now) == int(np.floor(now / 0.001 + 1e-9)) + 1
+    assert s.late_steps > 0 and s.skipped_steps > 0

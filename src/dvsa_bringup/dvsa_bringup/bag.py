@@ -44,8 +44,10 @@ DESIRED = topic(names.DESIRED)
 REFERENCE = topic(names.REFERENCE)
 IDENTIFICATION = topic(names.IDENTIFICATION)
 CLOCK = topic(names.CLOCK)
+DIAGNOSTICS = topic(names.DIAGNOSTICS)
 # Topics whose messages are decoded; the others (``/clock``, unknown ones) are only counted.
-DECODED = frozenset({JOINT_STATES, TORQUE_COMMAND, ACTUATOR_STATE, CLUTCH_STATE, DESIRED, REFERENCE, IDENTIFICATION})
+DECODED = frozenset({JOINT_STATES, TORQUE_COMMAND, ACTUATOR_STATE, CLUTCH_STATE, DESIRED, REFERENCE, IDENTIFICATION,
+                     DIAGNOSTICS})
 
 
 # -- message definitions ---------------------------------------------------------------------------
@@ -227,6 +229,8 @@ class Run:
     topic_types: dict[str, str]
     raw_joint_states: tuple[np.ndarray, np.ndarray]
     custom_data: dict[str, str] = field(default_factory=dict)
+    # /diagnostics, one dict per status: log_ns, name, level, message, values (key -> text)
+    diagnostics: tuple[dict[str, Any], ...] = ()
 
     @property
     def duration(self) -> float:
@@ -262,6 +266,7 @@ class _Collector:
         self.clutch: list[ClutchMessage] = []
         self.identification: list[dict[str, Any]] = []
         self.references: list[dict[str, Any]] = []
+        self.diagnostics: list[dict[str, Any]] = []
         self.counts: dict[str, int] = {}
         self.log_range: dict[str, tuple[int, int]] = {}
         self.types: dict[str, str] = {}
@@ -293,6 +298,11 @@ class _Collector:
                                              float(getattr(msg, "k_eq", np.nan)), schedule))
         elif name == IDENTIFICATION:
             self.identification.append(_plain(msg) | {"log_ns": log_ns})
+        elif name == DIAGNOSTICS:
+            self.diagnostics.extend({"log_ns": log_ns, "name": st.name, "level": int.from_bytes(bytes(st.level), "little")
+                                     if isinstance(st.level, (bytes, bytearray)) else int(st.level),
+                                     "message": st.message, "values": {kv.key: kv.value for kv in st.values}}
+                                    for st in msg.status)
         elif name == REFERENCE:
             self.references.append({
                 "log_ns": log_ns, "stamp_ns": _stamp_ns(msg.header.stamp), "joint_names": list(msg.joint_names),
@@ -325,7 +335,7 @@ class _Collector:
             clutch_state=tuple(self.clutch), identification=tuple(self.identification),
             references=tuple(self.references), counts=dict(self.counts), duplicates=duplicates,
             log_range=dict(self.log_range), topic_types=dict(self.types), raw_joint_states=raw,
-            custom_data=custom_data)
+            custom_data=custom_data, diagnostics=tuple(self.diagnostics))
 
 
 def _last_per_stamp(stamps: np.ndarray) -> np.ndarray:

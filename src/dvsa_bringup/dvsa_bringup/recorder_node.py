@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from diagnostic_msgs.msg import DiagnosticArray
 from dvsa_interfaces.msg import ActuatorState, ClutchState, IdentificationResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -71,6 +72,8 @@ TOPICS: tuple[TopicSpec, ...] = (
     TopicSpec(names.REFERENCE, "trajectory_msgs/msg/JointTrajectory", JointTrajectory, qos.LATCHED, qos.LATCHED),
     TopicSpec(names.IDENTIFICATION, "dvsa_interfaces/msg/IdentificationResult", IdentificationResult,
               qos.RESULTS, qos.RESULTS),
+    TopicSpec(names.DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray", DiagnosticArray, qos.DIAGNOSTICS,
+              qos.DIAGNOSTICS),
     TopicSpec(names.CLOCK, "rosgraph_msgs/msg/Clock", Clock,
               QoSProfile(history=qos.CLOCK.history, depth=1000, reliability=qos.CLOCK.reliability,
                          durability=qos.CLOCK.durability), qos.CLOCK),

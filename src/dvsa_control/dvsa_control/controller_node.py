@@ -12,7 +12,8 @@ from typing import Any, Sequence
 
 import numpy as np
 from dvsa_interfaces.msg import ActuatorState, ClutchState
-from dvsa_sim import names, qos
+from diagnostic_msgs.msg import DiagnosticArray
+from dvsa_sim import diagnostics, names, qos
 from dvsa_sim.clutch import ClutchPlan
 from dvsa_sim.commands import order_by_joint
 from dvsa_sim.errors import DvsaInputError
@@ -20,6 +21,7 @@ from dvsa_sim.model import JOINTS
 from dvsa_sim.plant_node import declare_physics
 from dvsa_sim.rosutil import declare, run_node, to_ns
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -58,6 +60,9 @@ class ControllerNode(Node):
         self.min_subscribers = declare(
             self, "min_subscribers", 0, "answer states only once torque_command has this many matched "
             "subscribers (e.g. 2: plant and recorder), so a fast lockstep run loses no command", minimum=0)
+        self.ramp_time = declare(
+            self, "ramp_time", 0.05, "a controller (re)started on a running plant (first state not at t = 0) "
+            "ramps its torque linearly from zero over this long [s], so a restart gives no torque step", minimum=0.0)
         underactuated = declare(self, "underactuated", False,
                                 "T_ext is not ours: command T_in only (T_ext = 0) and track theta_L")
         warn = self.get_logger().warning
@@ -77,6 +82,9 @@ class ControllerNode(Node):
         self._plant_clutch: tuple[int, Clutch] | None = None  # (stamp ns, clutch) of the latest actuator_state
         self.clutch: Clutch | None = None
         self.refused_references = 0
+        self.states = 0
+        self.answered = 0
+        self._first_stamp_ns: int | None = None
         self._command = JointState(name=list(JOINTS))
         self._desired = JointState(name=list(JOINTS))
         self._command_pub = self.create_publisher(JointState, names.TORQUE_COMMAND, qos.STREAM)
@@ -85,6 +93,9 @@ class ControllerNode(Node):
         self.create_subscription(ActuatorState, names.ACTUATOR_STATE, self._on_actuator_state, qos.STREAM)
         self.create_subscription(ClutchState, names.CLUTCH_STATE, self._on_clutch_state, qos.LATCHED)
         self.create_subscription(JointTrajectory, names.REFERENCE, self._on_reference, qos.LATCHED)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
+        # Wall clock: the status keeps coming while a lockstep run is paused.
+        self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._log_design(params, underactuated)
 
     def _log_design(self, params: Any, underactuated: bool) -> None:
@@ -138,7 +149,27 @@ class ControllerNode(Node):
             self.clutch = self._plant_clutch[1]
         return self.clutch
 
+    def _publish_diagnostics(self) -> None:
+        values = {"kind": self.kind, "states_received": self.states, "commands_sent": self.answered,
+                  "references_refused": self.refused_references, "bits": self.clutch.bits if self.clutch else -1}
+        level = diagnostics.OK if self.clutch is not None else diagnostics.WARN
+        message = "tracking" if self.clutch is not None else "no actuator_state or clutch_state yet"
+        status = diagnostics.status(f"{names.NAMESPACE}/{NODE_NAMES[self.kind]}", level, message, values)
+        self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), status))
+
+    def _ramp(self, stamp_ns: int) -> float:
+        """Torque scale in [0, 1]: 1 on a fresh run, a linear ramp after starting on a running plant."""
+        if self._first_stamp_ns is None:
+            self._first_stamp_ns = stamp_ns
+            if stamp_ns > 0 and self.ramp_time > 0:
+                self.get_logger().info(f"joined a running plant at t = {stamp_ns * 1e-9:.3f} s: integrator at "
+                                       f"zero, torque ramped up over {self.ramp_time:g} s")
+        if self._first_stamp_ns == 0 or self.ramp_time <= 0:
+            return 1.0
+        return min(1.0, ((stamp_ns - self._first_stamp_ns) * 1e-9 + self.dt) / self.ramp_time)
+
     def _on_joint_state(self, msg: JointState) -> None:
+        self.states += 1
         if self._command_pub.get_subscription_count() < self.min_subscribers:
             return  # lockstep: the plant announces the waiting state again
         try:
@@ -157,10 +188,11 @@ class ControllerNode(Node):
                                       throttle_duration_sec=1.0)
             torque = np.zeros(2)
         else:
-            torque = self.controller.update(t, q, ref, clutch)
+            torque = self.controller.update(t, q, ref, clutch) * self._ramp(stamp_ns)
         self._command.header.stamp = msg.header.stamp
         self._command.effort = torque.tolist()
         self._command_pub.publish(self._command)
+        self.answered += 1
         d = self._desired
         d.header.stamp = msg.header.stamp
         d.position, d.velocity, d.effort = ref.position.tolist(), ref.velocity.tolist(), ref.acceleration.tolist()

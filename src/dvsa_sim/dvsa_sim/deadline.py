@@ -29,10 +29,14 @@ class DeadlineScheduler:
         """Time at which the next step is due."""
         return self.t0 + (self.steps + self.skipped_steps) * self.dt
 
+    def behind(self, now: float) -> int:
+        """Steps due by ``now`` and not run yet (no side effects)."""
+        return max(0, math.floor((now - self.next_deadline()) / self.dt + 1e-9) + 1)
+
     def due(self, now: float) -> int:
         """How many steps to run now (0 if the next one is not yet due); counts late and skipped steps."""
-        behind = math.floor((now - self.next_deadline()) / self.dt + 1e-9) + 1
-        if behind <= 0:
+        behind = self.behind(now)
+        if behind == 0:
             return 0
         if behind > self.max_catch_up:
             self.skipped_steps += behind - self.max_catch_up

@@ -10,6 +10,7 @@ REFERENCE = "reference"
 DESIRED = "controller/desired"
 IDENTIFICATION = "identification"
 CLOCK = "/clock"
+DIAGNOSTICS = "/diagnostics"
 
 CLAMP = "plant/clamp"
 RESET = "plant/reset"

@@ -15,10 +15,11 @@ from builtin_interfaces.msg import Time
 from dvsa_interfaces.msg import ActuatorState, ClutchState
 from dvsa_interfaces.srv import Clamp, ResetState
 from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from . import names, qos
+from . import diagnostics, names, qos
 from .actuator import Actuator
 from .clutch import ClutchPlan
 from .commands import order_by_joint
@@ -49,6 +50,8 @@ class PlantNode(Node):
     # lockstep: a state nobody answered is published again after this long [wall s], so a
     # subscriber that matched after the first publish (discovery) still gets it.
     ANNOUNCE_PERIOD = 0.1
+    DIAGNOSTICS_PERIOD = 1.0  # wall s
+    _RING = 4096  # publish times kept for the command-latency lookup (4 s at 1 kHz)
 
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("namespace", names.NAMESPACE)
@@ -85,6 +88,12 @@ class PlantNode(Node):
         self._last_publish = time.monotonic()
         self._waiting_since = self._last_publish
         self._timed_out = False
+        self.published = 0
+        self.commands = 0
+        self.latency = diagnostics.LatencyHistogram()
+        self._ring_stamp = np.full(self._RING, -1, dtype=np.int64)
+        self._ring_time = np.zeros(self._RING)
+        self._command_publishers = 0
 
         self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
         self._state_pub = self.create_publisher(ActuatorState, names.ACTUATOR_STATE, qos.STREAM)
@@ -96,6 +105,8 @@ class PlantNode(Node):
         self.create_subscription(ClutchState, names.CLUTCH_STATE, self._on_clutch_state, qos.LATCHED)
         self.create_service(Clamp, names.CLAMP, self._on_clamp)
         self.create_service(ResetState, names.RESET, self._on_reset)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
+        self.create_timer(self.DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -173,6 +184,10 @@ class PlantNode(Node):
         j.effort = list(s.effort)
         self._joint_pub.publish(j)
         self._last_publish = time.monotonic()
+        if not announce:
+            self.published += 1
+            i = (self._stamp_ns // self._dt_ns) % self._RING
+            self._ring_stamp[i], self._ring_time[i] = self._stamp_ns, self._last_publish
 
     def _measure(self, position: tuple[float, float]) -> list[float]:
         """The angles as the sensors report them: quantized and noisy when configured."""
@@ -236,6 +251,7 @@ class PlantNode(Node):
         stamp = to_ns(msg.header.stamp)
         with self._lock:
             stamp = stamp or self._stamp_ns  # an unstamped command (e.g. typed by hand) means "now"
+            self._note_latency(stamp)
             if self.mode == "lockstep":
                 if stamp != self._stamp_ns:
                     self.stale += 1
@@ -246,6 +262,42 @@ class PlantNode(Node):
                 self._advance()
             elif stamp >= self._command_ns:
                 self._command, self._command_ns = torque, stamp
+
+    def _note_latency(self, stamp: int) -> None:
+        """Closed-loop latency: this command's arrival minus the publish of the state it answers."""
+        i = (stamp // self._dt_ns) % self._RING
+        if self._ring_stamp[i] == stamp:
+            self.commands += 1
+            self.latency.add(time.monotonic() - self._ring_time[i])
+
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            publishers = self.count_publishers(f"{names.NAMESPACE}/{names.TORQUE_COMMAND}")
+            if publishers > 1 and publishers != self._command_publishers:
+                self.get_logger().warning(f"{publishers} publishers on torque_command: the command with the "
+                                          "newest stamp wins; stop all but one controller")
+            self._command_publishers = publishers
+            stamp = self.get_clock().now().to_msg()  # taken with the counts, for drift checks
+            status = self._status(publishers)
+        self._diagnostics_pub.publish(diagnostics.array(stamp, status))
+
+    def _status(self, publishers: int):
+        late = self.scheduler.late_steps if self.scheduler else 0
+        skipped = self.scheduler.skipped_steps if self.scheduler else 0
+        problems = [text for flag, text in (
+            (self.tripped, "watchdog tripped: zero torque"), (self._timed_out, "lockstep: waiting for a command"),
+            (skipped > 0, f"{skipped} steps skipped"), (publishers > 1, f"{publishers} command publishers")) if flag]
+        values = {
+            "mode": self.mode, "step": self.actuator.step_count, "sim_time": self._stamp_ns * 1e-9,
+            "bits": self.actuator.bits, "states_published": self.published, "commands_answering": self.commands,
+            "commands_stale": self.stale, "commands_rejected": self.rejected, "late_steps": late,
+            "skipped_steps": skipped, "behind_steps": self.scheduler.behind(time.monotonic()) if self.scheduler else 0,
+            "watchdog_tripped": self.tripped, "command_publishers": publishers,
+            "latency_p50_ms": self.latency.percentile(50) * 1e3, "latency_p99_ms": self.latency.percentile(99) * 1e3,
+            "latency_max_ms": self.latency.maximum * 1e3,
+        }
+        level = diagnostics.WARN if problems else diagnostics.OK
+        return diagnostics.status(f"{names.NAMESPACE}/{names.PLANT}", level, "; ".join(problems) or "stepping", values)
 
     def _on_clutch_state(self, msg: ClutchState) -> None:
         plan = ClutchPlan(int(msg.bits), to_ns(msg.stamp) * 1e-9,

@@ -4,8 +4,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 # 1 kHz streams: reliable with deep history so neither controllers nor the recorder lose a sample.
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-# Commands: only the newest matters to the plant; a small queue bounds a flood.
-COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# Commands: only the newest matters to the plant, but every one is taken (and counted) so a
+# busy plant loses none; the queue bounds a flood (a second of 1 kHz commands).
+COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 # Latched state: a late subscriber gets the current plan at once.
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -15,3 +16,6 @@ RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# /diagnostics: 1 Hz status, as diagnostic_aggregator and rqt_robot_monitor expect it.
+DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)

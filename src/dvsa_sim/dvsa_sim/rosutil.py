@@ -10,6 +10,7 @@ from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 NS_PER_S = 1_000_000_000
 
@@ -68,6 +69,25 @@ def spin_until_shutdown(executor: rclpy.executors.Executor, should_stop: Callabl
         executor.spin_once(timeout_sec=period)
 
 
+def apply_cpu_affinity(node: Node) -> None:
+    """``cpu_affinity`` (as in ros2_control's controller_manager): pin this process to those CPUs.
+
+    Two lockstep peers on one core exchange messages ~3x faster here than across two cores,
+    where every message waits for a sleeping vCPU to wake (notes/ros-on-pip.md).
+    """
+    desc = ParameterDescriptor(description="CPUs this process may run on (empty: any)", read_only=True)
+    cpus = node.declare_parameter("cpu_affinity", Parameter.Type.INTEGER_ARRAY, desc).value
+    if not cpus:
+        return
+    available = os.sched_getaffinity(0)
+    wrong = [c for c in cpus if c not in available]
+    if wrong:
+        raise ValueError(f"parameter 'cpu_affinity': CPUs {wrong} not available (this process may use "
+                         f"{sorted(available)})")
+    os.sched_setaffinity(0, set(cpus))
+    node.get_logger().info(f"pinned to CPUs {sorted(set(cpus))}")
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Entry point body for a console script: init, build the node, spin until SIGINT/SIGTERM."""
     keep_dds_local()
@@ -76,6 +96,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     code = 0
     try:
         node = factory()
+        apply_cpu_affinity(node)
         executor = make_executor()
         executor.add_node(node)
         spin_until_shutdown(executor)
