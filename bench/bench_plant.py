@@ -31,23 +31,9 @@ from dvsa_sim import names, qos  # noqa: E402
 from dvsa_sim.plant_node import PlantNode  # noqa: E402
 from dvsa_sim.rosutil import make_executor, to_ns  # noqa: E402
 
+from _common import bare_loop_gaps, gaps_ms, print_rows, start_bare_loop  # noqa: E402
+
 BIN = Path(sys.executable).parent
-BARE_LOOP = """
-import time, sys, json
-n = int(sys.argv[1]); dt = 1e-3; t0 = time.monotonic(); ticks = []
-for k in range(1, n + 1):
-    d = t0 + k * dt - time.monotonic()
-    if d > 0: time.sleep(d)
-    ticks.append(time.monotonic())
-print(json.dumps(ticks))
-"""
-
-
-def gaps_ms(t: np.ndarray) -> dict[str, float]:
-    d = np.diff(t) * 1e3
-    return {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)), "max": float(d.max())}
-
-
 def stop_plant_and_listener(plant: subprocess.Popen, ex, node: Node, ctx) -> None:
     """Ctrl-C the plant process, then tear down this process's node and context."""
     plant.send_signal(signal.SIGINT)
@@ -58,7 +44,7 @@ def stop_plant_and_listener(plant: subprocess.Popen, ex, node: Node, ctx) -> Non
 
 
 def realtime(seconds: float) -> dict:
-    bare = subprocess.Popen([sys.executable, "-c", BARE_LOOP, str(int(seconds * 1000))], stdout=subprocess.PIPE, text=True)
+    bare = start_bare_loop(seconds)
     plant = subprocess.Popen([str(BIN / "plant"), "--ros-args", "-p", "mode:=realtime"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     ctx = rclpy.Context()
@@ -83,7 +69,7 @@ def realtime(seconds: float) -> dict:
             ex.spin_once(timeout_sec=0.05)
     finally:
         stop_plant_and_listener(plant, ex, node, ctx)
-    ticks = np.array(json.loads(bare.communicate(timeout=seconds + 30)[0]))
+    bare_gaps = bare_loop_gaps(bare, seconds + 30)
     st = np.array(stamps)
     first, last = st[0], st[-1]
     expected = int(round((last - first) / 1e6)) + 1
@@ -92,8 +78,8 @@ def realtime(seconds: float) -> dict:
         "seconds": seconds,
         "rate_hz": (len(st) - 1) / ((last - first) * 1e-9),
         "arrival_gap_ms": gaps_ms(arr),
-        "bare_loop_gap_ms": gaps_ms(ticks),
-        "p99_ratio_to_bare_loop": gaps_ms(arr)["p99"] / gaps_ms(ticks)["p99"],
+        "bare_loop_gap_ms": bare_gaps,
+        "p99_ratio_to_bare_loop": gaps_ms(arr)["p99"] / bare_gaps["p99"],
         "received": len(st), "expected_from_stamps": expected, "lost": expected - len(set(stamps)),
         "stamp_drift_ms": float((st[-1] - st[0]) * 1e-6 - (len(set(stamps)) - 1)),
     }
@@ -131,9 +117,15 @@ def lockstep_in_process(steps: int) -> float:
     return rate
 
 
-def lockstep_across_processes(steps: int) -> float:
-    plant = subprocess.Popen([str(BIN / "plant"), "--ros-args", "-p", "mode:=lockstep"],
+def lockstep_across_processes(steps: int, pin: bool = False) -> float:
+    """Plant process + this one as the commander; ``pin``: both on one CPU (cpu_affinity)."""
+    cpu = max(os.sched_getaffinity(0))
+    before = os.sched_getaffinity(0)
+    extra = ["-p", f"cpu_affinity:=[{cpu}]"] if pin else []
+    plant = subprocess.Popen([str(BIN / "plant"), "--ros-args", "-p", "mode:=lockstep", *extra],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    if pin:
+        os.sched_setaffinity(0, {cpu})
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = Node("bench_commander", namespace=names.NAMESPACE, context=ctx)
@@ -158,6 +150,7 @@ def lockstep_across_processes(steps: int) -> float:
         rate = (seen[0] - 100) / (time.monotonic() - seen[1])
     finally:
         stop_plant_and_listener(plant, ex, node, ctx)
+        os.sched_setaffinity(0, before)
     return rate
 
 
@@ -169,7 +162,8 @@ def main() -> None:
     a = p.parse_args()
     rt = realtime(a.seconds)
     res = {"realtime": rt, "lockstep_steps_per_s": {"in_process": lockstep_in_process(a.steps),
-                                                     "across_processes": lockstep_across_processes(a.steps)}}
+                                                     "across_processes": lockstep_across_processes(a.steps),
+                                                     "across_processes_one_cpu": lockstep_across_processes(a.steps, True)}}
     rows = [
         ("realtime joint_states rate [Hz]", f"{rt['rate_hz']:.2f}", ">= 999"),
         ("messages lost (by stamps)", str(rt["lost"]), "0"),
@@ -179,10 +173,9 @@ def main() -> None:
         ("p99 ratio plant / bare loop", f"{rt['p99_ratio_to_bare_loop']:.2f}", "<= 1.2"),
         ("lockstep steps/s, one process", f"{res['lockstep_steps_per_s']['in_process']:.0f}", ">= 12000"),
         ("lockstep steps/s, across processes", f"{res['lockstep_steps_per_s']['across_processes']:.0f}", ">= 2500"),
+        ("  the same, both on one CPU (cpu_affinity)", f"{res['lockstep_steps_per_s']['across_processes_one_cpu']:.0f}", ">= 2500"),
     ]
-    w = max(len(r[0]) for r in rows)
-    for name, value, target in rows:
-        print(f"{name:<{w}}  {value:>22}  target {target}")
+    print_rows(rows)
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps(res, indent=1))

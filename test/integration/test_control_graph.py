@@ -112,7 +112,8 @@ class Graph:
         return np.array([self.joints[T0_NS + k * DT_NS] for k in range(steps + 1)])
 
     def close(self) -> None:
-        for node in list(self.nodes):
+        # Newest first: the plant (added last) stops publishing before its listeners go away.
+        for node in reversed(list(self.nodes)):
             if hasattr(node, "close"):
                 node.close()
             self.remove(node)

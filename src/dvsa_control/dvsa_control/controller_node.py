@@ -17,7 +17,7 @@ from dvsa_sim import diagnostics, names, qos
 from dvsa_sim.clutch import ClutchPlan
 from dvsa_sim.commands import order_by_joint
 from dvsa_sim.errors import DvsaInputError
-from dvsa_sim.model import JOINTS
+from dvsa_sim.model import JOINTS, MAX_BITS
 from dvsa_sim.plant_node import declare_physics
 from dvsa_sim.rosutil import declare, run_node, to_ns
 from rcl_interfaces.msg import ParameterDescriptor
@@ -82,6 +82,7 @@ class ControllerNode(Node):
         self._plant_clutch: tuple[int, Clutch] | None = None  # (stamp ns, clutch) of the latest actuator_state
         self.clutch: Clutch | None = None
         self.refused_references = 0
+        self.refused_clutch_states = 0
         self.states = 0
         self.answered = 0
         self._first_stamp_ns: int | None = None
@@ -122,6 +123,11 @@ class ControllerNode(Node):
         self._plant_clutch = (to_ns(msg.header.stamp), Clutch(int(msg.bits), np.array(msg.engage_deflection, dtype=float)))
 
     def _on_clutch_state(self, msg: ClutchState) -> None:
+        bad = [int(b) for b in (msg.bits, *msg.schedule_bits) if b > MAX_BITS]
+        if bad:  # as the plant does: a plan it refuses must not reach the gain schedule (no gains for them)
+            self.refused_clutch_states += 1
+            self.get_logger().warning(f"clutch_state refused, keeping the last valid plan: bits {bad} outside 0..{MAX_BITS}")
+            return
         self.plan = ClutchPlan(int(msg.bits), to_ns(msg.stamp) * 1e-9,
                                tuple((to_ns(t) * 1e-9, int(b)) for t, b in zip(msg.schedule_stamps, msg.schedule_bits)))
 

@@ -125,8 +125,13 @@ class CubicTrajectory:
         self.positions = pos[:, order]
         self.velocities = vel[:, order]
         # coeffs[i] has shape (4, 2): segment i, powers 0..3, joints [motor, load].
-        self.coeffs = [cubic(t[i], self.positions[i], self.velocities[i], t[i + 1], self.positions[i + 1],
-                             self.velocities[i + 1]) for i in range(n - 1)]
+        with np.errstate(over="ignore", invalid="ignore"):
+            self.coeffs = [cubic(t[i], self.positions[i], self.velocities[i], t[i + 1], self.positions[i + 1],
+                                 self.velocities[i + 1]) for i in range(n - 1)]
+        bad = [i for i, a in enumerate(self.coeffs) if not np.all(np.isfinite(a))]
+        if bad:
+            raise NonFiniteError(f"segment {bad[0]} (times {t[bad[0]]} to {t[bad[0] + 1]} s) overflows: "
+                                 "waypoints too far apart for their times")
 
     @staticmethod
     def _table(values: ArrayLike, n: int, what: str) -> np.ndarray:

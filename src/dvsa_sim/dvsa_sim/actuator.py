@@ -37,6 +37,9 @@ class Snapshot:
 
 def finite_vector(values: Sequence[float], length: int, what: str, error: type[Exception]) -> np.ndarray:
     """Return ``values`` as a float array of ``length`` finite entries, or raise ``error``."""
+    if type(values) is np.ndarray and values.shape == (length,) and values.dtype == np.float64:
+        if all(map(math.isfinite, values.tolist())):  # the per-step path: ~10x faster than np.isfinite
+            return values.copy()
     try:
         arr = np.asarray(values, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:
@@ -76,6 +79,8 @@ class Actuator:
         self.step_count = 0
         self.applied = np.zeros(2)
         self._discrete: dict[tuple[int, bool, bool], tuple[np.ndarray, np.ndarray]] = {}
+        self._preload_key: tuple[int, bytes] | None = None
+        self._preload_value = 0.0
 
     # -- inputs -------------------------------------------------------------------------------
     def set_bits(self, bits: int) -> None:
@@ -113,6 +118,13 @@ class Actuator:
             self._discrete[key] = model.zoh(a, b, self.dt)
         return self._discrete[key]
 
+    def _preload(self) -> float:
+        """model.preload_torque for the current bits and phi, recomputed only when they change."""
+        key = (self.bits, self.phi.tobytes())
+        if self._preload_key != key:
+            self._preload_key, self._preload_value = key, model.preload_torque(self.bits, self.phi, self.params)
+        return self._preload_value
+
     def step(self, torque: Sequence[float] = (0.0, 0.0)) -> np.ndarray:
         """Advance one ``dt`` holding ``torque = [T_in, T_ext]`` [N*m]; returns the saturated torques."""
         u = model.saturate(finite_vector(torque, 2, "torque", InvalidCommandError), self.params.torque_limit)
@@ -120,7 +132,7 @@ class Actuator:
         if self.params.backlash == 0.0:
             ad, bd = self._zoh()
             # The rest deflections act as a constant torque pair (+c on the motor, -c on the load).
-            c = model.preload_torque(self.bits, self.phi, self.params)
+            c = self._preload()
             self.q = ad @ self.q + bd @ (u + np.array([c, -c]))
         else:
             self._rk4(u)

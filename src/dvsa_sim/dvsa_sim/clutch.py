@@ -13,6 +13,7 @@ from .errors import InvalidScheduleError
 from .model import check_bits
 
 MAX_SCHEDULE_ENTRIES = 1000
+LATEST_TIME = float(2**31 - 1)  # [s] the last second builtin_interfaces/Time (int32 sec) can carry
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,7 @@ def validate_schedule(times: Sequence[float], bits: Sequence[int], now: float,
                       tolerance: float = 0.0) -> tuple[tuple[float, int], ...]:
     """Check a stiffness schedule and return it as ((t, bits), ...), or raise InvalidScheduleError.
 
-    ``times`` [s, graph clock] must be finite, strictly increasing and not before ``now``.
+    ``times`` [s, graph clock] must be finite, at most LATEST_TIME, strictly increasing and not before ``now``.
     """
     if len(times) == 0:
         raise InvalidScheduleError("empty schedule: give at least one (time, bits) pair")
@@ -57,6 +58,8 @@ def validate_schedule(times: Sequence[float], bits: Sequence[int], now: float,
     for i, t in enumerate(times):
         if not math.isfinite(t):
             raise InvalidScheduleError(f"times[{i}] = {t} is not finite")
+        if t > LATEST_TIME:
+            raise InvalidScheduleError(f"times[{i}] = {t} s is beyond the graph clock's range (at most {LATEST_TIME:.0f} s)")
         if i and t <= times[i - 1]:
             raise InvalidScheduleError(f"times must be strictly increasing: times[{i}] = {t} <= times[{i-1}] = {times[i-1]}")
     if times[0] < now - tolerance:

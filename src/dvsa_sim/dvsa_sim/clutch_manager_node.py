@@ -25,11 +25,12 @@ class ClutchManagerNode(Node):
         kwargs.setdefault("namespace", names.NAMESPACE)
         super().__init__(names.CLUTCH_MANAGER, **kwargs)
         self.k0 = declare(self, "k0", 7.16, "stiffness of the smallest spring K0 [N*m/rad]", minimum=0.0)
-        self.initial_bits = declare(self, "initial_bits", 0, "bits to publish if the plant is not seen in time",
+        self.initial_bits = declare(self, "initial_bits", 0, "bits to publish if no plant is on the graph after learn_timeout",
                                     minimum=0, maximum=7)
         self.learn_timeout = declare(self, "learn_timeout", 2.0, "seconds to wait for the plant's bits at start",
                                      minimum=0.0)
         self.plan: ClutchPlan | None = None
+        self._timeouts = 0
         self._pub = self.create_publisher(ClutchState, names.CLUTCH_STATE, qos.LATCHED)
         self._learn_sub = self.create_subscription(ActuatorState, names.ACTUATOR_STATE, self._learn, qos.STREAM)
         self.create_service(SetStiffness, names.SET_STIFFNESS, self._on_set)
@@ -53,9 +54,19 @@ class ClutchManagerNode(Node):
             self._adopt(ClutchPlan(int(msg.bits), self._now()), "learned from the plant")
 
     def _learn_timed_out(self) -> None:
-        if self.plan is None:
-            self._adopt(ClutchPlan(self.initial_bits, self._now()),
-                        f"plant not seen within {self.learn_timeout:g} s: initial_bits")
+        if self.plan is not None:
+            return
+        self._timeouts += 1
+        if self.count_publishers(f"{names.NAMESPACE}/{names.ACTUATOR_STATE}") and self._timeouts < 5:
+            # A plant is there but its state has not arrived yet (slow matching on a loaded host):
+            # publishing initial_bits now could switch a running plant, so wait a while longer.
+            # (Up to 5 timeouts: the endpoint seen may be a plant that just went away.)
+            if self._timeouts == 1:
+                self.get_logger().warning(f"plant seen but no actuator_state within {self.learn_timeout:g} s; "
+                                          "still waiting to learn its bits")
+            return
+        self._adopt(ClutchPlan(self.initial_bits, self._now()),
+                    f"no plant state within {self._timeouts * self.learn_timeout:g} s: initial_bits")
 
     def _adopt(self, plan: ClutchPlan, why: str) -> None:
         self.plan = plan

@@ -8,6 +8,7 @@ Pure: numpy and scipy only, no ROS.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 from typing import Sequence
@@ -80,7 +81,12 @@ def check_joint(joint: str, choices: Sequence[str] = JOINTS) -> str:
 
 def engaged(bits: int) -> tuple[bool, bool, bool]:
     """Clutch n is engaged when bit n is set (Table 1)."""
-    bits = check_bits(bits)
+    return _engaged(check_bits(bits))
+
+
+@functools.lru_cache(maxsize=None)
+def _engaged(bits: int) -> tuple[bool, bool, bool]:
+    # Called every plant step (spring torque, preload): 8 possible answers, so cache them.
     return tuple(bool(bits >> n & 1) for n in range(N_SPRINGS))  # type: ignore[return-value]
 
 

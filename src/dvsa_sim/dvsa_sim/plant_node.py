@@ -14,6 +14,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from dvsa_interfaces.msg import ActuatorState, ClutchState
 from dvsa_interfaces.srv import Clamp, ResetState
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
@@ -216,8 +217,13 @@ class PlantNode(Node):
             with self._lock:
                 if self.scheduler.skipped_steps != before:
                     self._stamp_ns += (self.scheduler.skipped_steps - before) * self._dt_ns
-                for _ in range(due):
-                    self._advance()
+                try:
+                    for _ in range(due):
+                        self._advance()
+                except RCLError:
+                    if self.context.ok():
+                        raise
+                    return  # Ctrl-C shut the context down under us: close() follows
             if self.scheduler.skipped_steps != reported_skips:
                 reported_skips = self.scheduler.skipped_steps
                 self.get_logger().warning(
