@@ -161,9 +161,14 @@ def plant_items(rng: np.random.Generator) -> list[Item]:
         off = int(rng.integers(1, 10**12)) * int(rng.choice([1, -1]))
         items.append(counted("torque_command (stale)", lambda r: r.plant.stale,
                              lambda r, o=off: r.send(now(r) + o if now(r) + o > 0 else now(r) - o, effort=TORQUE)))
-    for i in range(20):
+    far = [from_ns(10**10), from_ns(2 * 10**10)]
+    for i in range(30):
         bad = int(rng.integers(8, 256))
-        msg = ClutchState(bits=bad) if i % 2 else ClutchState(bits=BITS, schedule_stamps=[from_ns(10**10)], schedule_bits=[bad])
+        msg = [ClutchState(bits=bad),
+               ClutchState(bits=BITS, schedule_stamps=far[:1], schedule_bits=[bad]),
+               ClutchState(bits=BITS, schedule_stamps=far, schedule_bits=[BITS]),  # do not pair up
+               ClutchState(bits=BITS, schedule_stamps=far[::-1], schedule_bits=[BITS, BITS]),  # unsorted
+               ClutchState(bits=BITS, schedule_stamps=far[:1] * 2, schedule_bits=[BITS, BITS])][i % 5]  # repeated
         items.append(counted("clutch_state", rejected, lambda r, m=msg: r.clutch.publish(m)))
     items += [refused("set_stiffness", SetStiffness, lambda r, b=int(b): {"bits": b}, "0..7") for b in range(8, 256)]
     items += schedule_items(rng)

@@ -14,10 +14,10 @@ import numpy as np
 from dvsa_interfaces.msg import ActuatorState, ClutchState
 from diagnostic_msgs.msg import DiagnosticArray
 from dvsa_sim import diagnostics, names, qos
-from dvsa_sim.clutch import ClutchPlan
+from dvsa_sim.clutch import ClutchPlan, plan_from_stamps
 from dvsa_sim.commands import order_by_joint
 from dvsa_sim.errors import DvsaInputError
-from dvsa_sim.model import JOINTS, MAX_BITS
+from dvsa_sim.model import JOINTS
 from dvsa_sim.plant_node import declare_physics
 from dvsa_sim.rosutil import declare, run_node, to_ns
 from rcl_interfaces.msg import ParameterDescriptor
@@ -123,13 +123,12 @@ class ControllerNode(Node):
         self._plant_clutch = (to_ns(msg.header.stamp), Clutch(int(msg.bits), np.array(msg.engage_deflection, dtype=float)))
 
     def _on_clutch_state(self, msg: ClutchState) -> None:
-        bad = [int(b) for b in (msg.bits, *msg.schedule_bits) if b > MAX_BITS]
-        if bad:  # as the plant does: a plan it refuses must not reach the gain schedule (no gains for them)
+        try:  # the plant refuses the same plans: one that reached the gain schedule could kill us
+            self.plan = plan_from_stamps(msg.bits, to_ns(msg.stamp), [to_ns(t) for t in msg.schedule_stamps],
+                                         list(msg.schedule_bits))
+        except DvsaInputError as exc:
             self.refused_clutch_states += 1
-            self.get_logger().warning(f"clutch_state refused, keeping the last valid plan: bits {bad} outside 0..{MAX_BITS}")
-            return
-        self.plan = ClutchPlan(int(msg.bits), to_ns(msg.stamp) * 1e-9,
-                               tuple((to_ns(t) * 1e-9, int(b)) for t, b in zip(msg.schedule_stamps, msg.schedule_bits)))
+            self.get_logger().warning(f"clutch_state refused, keeping the last valid plan: {exc}")
 
     def _on_reference(self, msg: JointTrajectory) -> None:
         try:

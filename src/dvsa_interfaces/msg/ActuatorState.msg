@@ -18,5 +18,6 @@ uint64 step
 # Realtime mode: steps run late so far, steps skipped past the catch-up limit.
 uint64 late_steps
 uint64 skipped_steps
-# Torque commands refused so far (NaN, wrong length, unknown joint names).
+# Inputs refused so far: torque_command (NaN, inf, wrong length, unknown joint names) and
+# clutch_state (bits outside 0..7, schedule stamps and bits that do not pair up or are unsorted).
 uint64 rejected_commands

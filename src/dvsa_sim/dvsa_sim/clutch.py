@@ -71,3 +71,21 @@ def validate_schedule(times: Sequence[float], bits: Sequence[int], now: float,
         except Exception as exc:  # noqa: BLE001 - reworded with the index
             raise InvalidScheduleError(f"bits[{i}]: {exc}") from None
     return tuple(zip((float(t) for t in times), checked))
+
+
+def plan_from_stamps(bits: int, since_ns: int, stamps_ns: Sequence[int], schedule_bits: Sequence[int]) -> ClutchPlan:
+    """The plan a ``clutch_state`` message carries (stamps in ns), or raise InvalidScheduleError.
+
+    Plant and controllers both read the message with this, so they refuse the same plans: bits
+    outside 0..7, stamps and bits that do not pair up, switches not strictly increasing in time.
+    Switches in the past are allowed here (a latched plan is older than its reader).
+    """
+    if len(stamps_ns) != len(schedule_bits):
+        raise InvalidScheduleError(f"{len(stamps_ns)} schedule stamps but {len(schedule_bits)} bits: they must pair up")
+    try:
+        now_bits = check_bits(int(bits))
+    except Exception as exc:  # noqa: BLE001 - reworded as a schedule error
+        raise InvalidScheduleError(f"bits: {exc}") from None
+    times = [int(t) * 1e-9 for t in stamps_ns]
+    schedule = validate_schedule(times, list(schedule_bits), -math.inf) if times else ()
+    return ClutchPlan(now_bits, int(since_ns) * 1e-9, schedule)

@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 
 from . import diagnostics, names, qos
 from .actuator import Actuator
-from .clutch import ClutchPlan
+from .clutch import ClutchPlan, plan_from_stamps
 from .commands import order_by_joint
 from .config import actuator_params
 from .deadline import DeadlineScheduler
@@ -306,11 +306,11 @@ class PlantNode(Node):
         return diagnostics.status(f"{names.NAMESPACE}/{names.PLANT}", level, "; ".join(problems) or "stepping", values)
 
     def _on_clutch_state(self, msg: ClutchState) -> None:
-        plan = ClutchPlan(int(msg.bits), to_ns(msg.stamp) * 1e-9,
-                          tuple((to_ns(t) * 1e-9, int(b)) for t, b in zip(msg.schedule_stamps, msg.schedule_bits)))
-        bad = [b for b in (plan.bits, *(b for _, b in plan.schedule)) if b > 7]
-        if bad:
-            self._reject("clutch_state", f"bits {bad} outside 0..7")
+        try:
+            plan = plan_from_stamps(msg.bits, to_ns(msg.stamp), [to_ns(t) for t in msg.schedule_stamps],
+                                    list(msg.schedule_bits))
+        except DvsaInputError as exc:
+            self._reject("clutch_state", str(exc))
             return
         with self._lock:
             self.plan = plan
