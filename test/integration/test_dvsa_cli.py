@@ -32,10 +32,8 @@ def only_run(runs: Path) -> Path:
     return found[0]
 
 
-def test_scenario_records_every_step_tracks_and_leaves_nothing_running(tmp_path):
-    result = dvsa("--runs", str(tmp_path / "runs"), "scenario", "smoke", cwd=tmp_path)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    run_dir = only_run(tmp_path / "runs")
+def check_smoke_run(run_dir: Path) -> None:
+    """What a ``dvsa scenario smoke`` run folder holds: every lockstep step once, tracking, figures."""
     run = read_run(run_dir / "bag")
     assert not run.truncated
     # Lockstep, 0.6 s at 1 kHz: every stamp 0..600 ms is in the bag exactly once after de-duplication.
@@ -51,6 +49,12 @@ def test_scenario_records_every_step_tracks_and_leaves_nothing_running(tmp_path)
     for axis in ("motor", "load"):
         assert tracking[axis]["rms_error_deg"] < 0.1, tracking
     assert any(run_dir.glob("*.png")), "figures missing"
+
+
+def test_scenario_records_every_step_tracks_and_leaves_nothing_running(tmp_path):
+    result = dvsa("--runs", str(tmp_path / "runs"), "scenario", "smoke", cwd=tmp_path)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    check_smoke_run(only_run(tmp_path / "runs"))
     assert leftover_processes(str(tmp_path)) == []
 
 
@@ -139,3 +143,17 @@ def test_a_node_that_fails_to_start_is_named_and_nothing_is_left_running(tmp_pat
     assert result.returncode == 1
     assert "exited with code 1" in result.stderr and "dt" in result.stderr
     assert leftover_processes(str(tmp_path)) == []
+
+
+@pytest.mark.parametrize("args, message", [
+    (("scenario", "smoke", "--external", "planet"),
+     "--external 'planet' is not a node dvsa starts; valid: plant, clutch_manager, recorder, lqr_controller, "
+     "ctc_controller"),
+    (("scenario", "smoke", "--external", "recorder"), "--external recorder is for `dvsa up` only"),
+    (("up", "--controller", "lqr", "--external", "ctc_controller"),
+     "--external ctc_controller but this run's controller is lqr"),
+])
+def test_bad_external_nodes_are_refused_before_anything_starts(tmp_path, args, message):
+    result = dvsa("--runs", str(tmp_path / "runs"), *args, cwd=tmp_path, timeout=60)
+    assert result.returncode == 2 and message in result.stderr, result.stderr
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())

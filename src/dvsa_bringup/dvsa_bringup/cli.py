@@ -9,10 +9,14 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Sequence
 
+from dvsa_sim import names
 from dvsa_sim.rosutil import keep_dds_local
 
-from .graph import NodeDied, NodeStartError
+from .graph import NodeDied, NodeLost, NodeStartError
 from .scenarios import CONTROLLERS, MODES, ScenarioError
+
+# Nodes that --external may name: started elsewhere (another host or namespace), waited for here.
+EXTERNAL_NODES = (names.PLANT, names.CLUTCH_MANAGER, names.RECORDER, names.LQR_CONTROLLER, names.CTC_CONTROLLER)
 
 
 class UsageError(ValueError):
@@ -51,12 +55,12 @@ def parser() -> argparse.ArgumentParser:
     up.add_argument("--mode", default="realtime", help=f"one of {', '.join(MODES)}")
     up.add_argument("--params-file", type=Path, action="append", default=[],
                     help="extra ROS parameter file(s), e.g. the identifier's output")
-    up.add_argument("--network", action="store_true",
-                    help="let DDS discover beyond this host (default: loopback only)")
+    add_graph_options(up)
     sc = sub.add_parser("scenario", help="run one scenario of config/scenarios.yaml, record it, analyze it")
     sc.add_argument("name")
     sc.add_argument("--scenarios", type=Path, default=None, help="scenario file (default: config/scenarios.yaml)")
     sc.add_argument("--params-file", type=Path, action="append", default=[])
+    add_graph_options(sc)
     pa = sub.add_parser("paper", help="the main job: identification, the control scenarios, figures, report.md")
     pa.add_argument("--scenarios", type=Path, default=None)
     pa.add_argument("--only", nargs="*", default=None, help="run only these scenarios of the paper list")
@@ -68,12 +72,37 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def add_graph_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--network", action="store_true",
+                   help="let DDS discover beyond this host (ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET, for the nodes "
+                        "and dvsa's own node; default: loopback only)")
+    p.add_argument("--external", metavar="NODE", action="append", default=[],
+                   help="this node runs elsewhere (another host or namespace): do not start it, wait for it on "
+                        f"the graph and use it; repeatable; one of {', '.join(EXTERNAL_NODES)}")
+
+
+def check_external(nodes: Sequence[str], controller: str, command: str) -> tuple[str, ...]:
+    """The ``--external`` names, validated and de-duplicated (in order)."""
+    unknown = [n for n in nodes if n not in EXTERNAL_NODES]
+    if unknown:
+        raise UsageError(f"--external {unknown[0]!r} is not a node dvsa starts; valid: {', '.join(EXTERNAL_NODES)}")
+    ctrl = f"{controller}_controller"
+    other = [n for n in nodes if n.endswith("_controller") and n != ctrl]
+    if other:
+        raise UsageError(f"--external {other[0]} but this run's controller is {controller} ({ctrl})")
+    if command == "scenario" and names.RECORDER in nodes:
+        raise UsageError("--external recorder is for `dvsa up` only: `dvsa scenario` analyzes the bag it records "
+                         "here; record locally, or run `dvsa up --external recorder` and `dvsa analyze` the bag "
+                         "on the recorder's host")
+    return tuple(dict.fromkeys(nodes))
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     keep_dds_local()
     args = parser().parse_args(argv)
     try:
         return dispatch(args)
-    except (UsageError, ScenarioError, NodeStartError, NodeDied) as exc:
+    except (UsageError, ScenarioError, NodeStartError, NodeDied, NodeLost) as exc:
         print(f"dvsa {args.command}: error: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, (UsageError, ScenarioError)) else 1
     except KeyboardInterrupt:
@@ -89,18 +118,23 @@ def dispatch(args: argparse.Namespace) -> int:
             raise UsageError(f"unknown controller {args.controller!r}; valid: {', '.join(CONTROLLERS)}")
         if args.mode not in MODES:
             raise UsageError(f"unknown mode {args.mode!r}; valid: {', '.join(MODES)}")
+        external = check_external(args.external, args.controller, "up")
         files = [check_file(f) for f in args.params_file]
         run_dir = new_run_dir(args.runs, f"up-{args.controller}")
-        return runner.run_up(args.controller, args.mode, run_dir, files, args.network, print)
+        return runner.run_up(args.controller, args.mode, run_dir, files, args.network, print, external)
     if args.command == "scenario":
         scenario = scenarios.get(args.name, args.scenarios)
+        external = check_external(args.external, scenario.controller, "scenario")
         files = [check_file(f) for f in args.params_file]
         run_dir = new_run_dir(args.runs, scenario.name)
-        print(f"running {scenario.name} ({scenario.controller}, {scenario.mode}, {scenario.duration:g} s) -> {run_dir}")
+        elsewhere = f"; external: {', '.join(external)}" if external else ""
+        print(f"running {scenario.name} ({scenario.controller}, {scenario.mode}, {scenario.duration:g} s{elsewhere})"
+              f" -> {run_dir}")
         flag = threading.Event()
         restore = runner.on_signals(flag)
         try:
-            result = runner.run_scenario(scenario, run_dir, files, stop_flag=flag)
+            result = runner.run_scenario(scenario, run_dir, files, stop_flag=flag, network=args.network,
+                                         external=external)
         except runner.Stop:
             print(f"stopped by signal; partial bag in {run_dir / 'bag'}", file=sys.stderr)
             return 130

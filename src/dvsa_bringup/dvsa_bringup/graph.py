@@ -27,6 +27,14 @@ class NodeStartError(RuntimeError):
     """A node did not come up in time."""
 
 
+class NodeLost(RuntimeError):
+    """A node started elsewhere (``--external``) left the graph while the graph still needed it."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        super().__init__(f"external node /dvsa/{name} left the graph (it runs elsewhere: see its own log there)")
+
+
 def executable(name: str) -> str:
     """The console script ``name`` next to this interpreter (the venv's bin/), else on PATH."""
     candidate = Path(sys.executable).parent / name
@@ -52,13 +60,29 @@ def ros_value(value: Any) -> str:
     return str(value)
 
 
-def child_environment(network: bool = False) -> dict[str, str]:
-    env = dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
+# --network: 4 MB UDP socket buffers (the kernel caps them at net.core.rmem_max/wmem_max). Lockstep
+# sends bursts of small datagrams; with the default 208 KiB the recorder's socket overflowed in 6 of
+# 36 smoke runs across two network namespaces here, and a reliable reader then holds every later
+# sample until the writer's next heartbeat (Fast DDS: 3 s) repairs the gap: 3 bags lost their tail.
+# With 4 MB: no drop in 16 runs.
+NETWORK_TRANSPORTS = "DEFAULT?sockets_size=4MB"
+
+
+def dds_environment(network: bool = False) -> dict[str, str]:
+    """The DDS variables of every node of a run, the orchestrator's own included (Supervisor).
+
+    Discovery: ``SUBNET`` with ``--network``, else the user's ``ROS_AUTOMATIC_DISCOVERY_RANGE``,
+    by default ``LOCALHOST``. With ``--network`` also Fast DDS's transports, unless the user set them.
+    """
     if not network:
-        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    else:
-        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
-    return env
+        return {"ROS_AUTOMATIC_DISCOVERY_RANGE": os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")}
+    return {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
+            "FASTDDS_BUILTIN_TRANSPORTS": os.environ.get("FASTDDS_BUILTIN_TRANSPORTS", NETWORK_TRANSPORTS)}
+
+
+def child_environment(network: bool = False) -> dict[str, str]:
+    """The nodes' environment."""
+    return dict(os.environ, PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0", **dds_environment(network))
 
 
 @dataclass
@@ -86,7 +110,7 @@ class NodeProcess:
             text = self.log_path.read_text(errors="replace")
         except OSError:
             return "(no log)"
-        return "\n".join(text.splitlines()[-lines:])
+        return "\n".join(text.splitlines()[-lines:]) or "(its log is empty: it died before writing anything)"
 
     def interrupt(self) -> None:
         """Send SIGINT (Ctrl-C) without waiting."""
@@ -125,6 +149,8 @@ class Graph:
 
     def __init__(self, log_dir: Path, network: bool = False) -> None:
         self.log_dir = log_dir
+        self.network = network
+        self.dds_env = dds_environment(network)
         self.env = child_environment(network)
         self.nodes: dict[str, NodeProcess] = {}
 

@@ -5,12 +5,12 @@ import signal
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Collection, Sequence
 
 from dvsa_sim import names
 from dvsa_sim.config import default_parameter_file
 
-from .graph import Graph
+from .graph import Graph, NodeStartError
 from .scenarios import Scenario
 from .supervisor import Supervisor, wall_bound
 
@@ -46,32 +46,65 @@ def sim_params(mode: str) -> dict[str, Any]:
 
 
 def start_base(graph: Graph, sup: Supervisor, mode: str, bits: int, bag: Path,
-               params_files: Sequence[Path], storage: str = "mcap") -> None:
-    """plant, clutch_manager and recorder, each waited for."""
+               params_files: Sequence[Path], storage: str = "mcap", external: Collection[str] = ()) -> None:
+    """plant, clutch_manager and recorder, each waited for; those in ``external`` run elsewhere."""
     files = [default_parameter_file(), *params_files]
-    graph.start("recorder", "recorder", {"output": str(bag), "storage": storage, **sim_params(mode)}, files)
-    # Lockstep outruns discovery: the plant waits for its two listeners (commander and recorder).
-    graph.start("plant", "plant", {"mode": mode, "initial_bits": bits, "min_subscribers": 2}, files)
-    graph.start("clutch_manager", "clutch_manager", {"initial_bits": bits, **sim_params(mode)}, files)
-    sup.wait_nodes(["recorder", "plant", "clutch_manager"])
+    if "recorder" not in external:
+        graph.start("recorder", "recorder", {"output": str(bag), "storage": storage, **sim_params(mode)}, files)
+    if "plant" not in external:
+        # Lockstep outruns discovery: the plant waits for its two listeners (commander and recorder).
+        graph.start("plant", "plant", {"mode": mode, "initial_bits": bits, "min_subscribers": 2}, files)
+    if "clutch_manager" not in external:
+        graph.start("clutch_manager", "clutch_manager", {"initial_bits": bits, **sim_params(mode)}, files)
+    base = ["recorder", "plant", "clutch_manager"]
+    sup.wait_nodes(base)
+    check_external(sup, [n for n in base if n in external], mode)
     sup.wait(lambda: sup.node_subscribes("recorder", ("joint_states", "reference", "torque_command")), 30.0,
              "the recorder's subscriptions")
     sup.wait(lambda: sup.sim_time >= 0.0, 30.0, "the plant's first state")
 
 
+def check_external(sup: Supervisor, nodes: Sequence[str], mode: str) -> None:
+    """An external node must run in this run's time mode: say how to start it if it does not."""
+    for name in nodes:
+        if name == "plant":
+            actual, wanted, fix = sup.parameter(name, "mode"), mode, f"-p mode:={mode}"
+        else:
+            actual, wanted = sup.parameter(name, "use_sim_time"), sim_params(mode)["use_sim_time"]
+            fix = f"-p use_sim_time:={'true' if wanted else 'false'}"
+        if actual != wanted:
+            raise NodeStartError(f"external node /dvsa/{name} does not run in {mode} mode "
+                                 f"({'mode' if name == 'plant' else 'use_sim_time'} is {actual!r}): "
+                                 f"start it with {fix}")
+
+
 def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path] = (),
                  stop_flag: threading.Event | None = None, progress: Callable[[float], None] | None = None,
-                 network: bool = False) -> RunResult:
-    """Run ``scenario`` to its end, recording ``run_dir/bag``; every process is stopped on return."""
+                 network: bool = False, external: Collection[str] = ()) -> RunResult:
+    """Run ``scenario`` to its end, recording ``run_dir/bag``; every process is stopped on return.
+
+    ``external``: nodes running elsewhere (not the recorder: the bag must be here to analyze).
+    """
+    if "recorder" in external:
+        raise ValueError("run_scenario records its own bag: the recorder cannot be external")
     bag = run_dir / "bag"
-    with Graph(run_dir / "logs", network) as graph, Supervisor(graph) as sup:
-        start_base(graph, sup, scenario.mode, scenario.bits, bag, params_files)
-        start = 0.0 if scenario.mode == "lockstep" else sup.sim_time + 1.0
+    ctrl = CONTROLLER_EXE[scenario.controller]
+    with Graph(run_dir / "logs", network) as graph, Supervisor(graph, external) as sup:
+        start_base(graph, sup, scenario.mode, scenario.bits, bag, params_files, external=external)
+        if scenario.mode != "lockstep":
+            start = sup.sim_time + 1.0
+        else:
+            # A local plant starts at 0; an external one holds where it stopped (0 when fresh).
+            start = max(0.0, sup.sim_time) if "plant" in external else 0.0
         sup.prepare(scenario, start)
         files = [default_parameter_file(), *params_files]
-        ctrl = CONTROLLER_EXE[scenario.controller]
-        # min_subscribers: answer only once plant and recorder both hear the commands.
-        graph.start(ctrl, ctrl, {"min_subscribers": 2, **scenario.extra_parameters, **sim_params(scenario.mode)}, files)
+        if ctrl not in external:
+            # min_subscribers: answer only once plant and recorder both hear the commands.
+            graph.start(ctrl, ctrl, {"min_subscribers": 2, **scenario.extra_parameters, **sim_params(scenario.mode)},
+                        files)
+        else:
+            sup.wait_nodes([ctrl])
+            check_external(sup, [ctrl], scenario.mode)
         end = start + scenario.duration
 
         def done() -> bool:
@@ -111,22 +144,42 @@ def run_identification(run_dir: Path, output: Path, params: dict[str, Any] | Non
 
 
 def run_up(controller: str, mode: str, run_dir: Path, params_files: Sequence[Path], network: bool,
-           say: Callable[[str], None]) -> int:
-    """``dvsa up``: the graph until Ctrl-C or SIGTERM; a node that dies stops the rest."""
+           say: Callable[[str], None], external: Collection[str] = ()) -> int:
+    """``dvsa up``: the graph until Ctrl-C or SIGTERM; a node that dies (or an external one that leaves)
+    stops the rest."""
     flag = threading.Event()
     restore = on_signals(flag)
     bag = run_dir / "bag"
     try:
-        with Graph(run_dir / "logs", network) as graph, Supervisor(graph) as sup:
-            start_base(graph, sup, mode, 0, bag, params_files)
+        with Graph(run_dir / "logs", network) as graph, Supervisor(graph, external) as sup:
+            start_base(graph, sup, mode, 0, bag, params_files, external=external)
             ctrl = CONTROLLER_EXE[controller]
-            graph.start(ctrl, ctrl, sim_params(mode), [default_parameter_file(), *params_files])
+            if ctrl not in external:
+                # Commands start once plant and recorder both hear them, so the bag has them all.
+                listeners = {"min_subscribers": 1 if "recorder" in external else 2}
+                graph.start(ctrl, ctrl, {**listeners, **sim_params(mode)}, [default_parameter_file(), *params_files])
             sup.wait_nodes([ctrl])
-            say(f"graph up ({mode}, {controller}); recording to {bag}; logs in {run_dir / 'logs'}. Ctrl-C stops.")
+            if ctrl in external:
+                check_external(sup, [ctrl], mode)
+            # "up" means controlled: a loaded host can take seconds to match the controller.
+            sup.wait(lambda: sup.diagnostic(ctrl, "commands_sent") > 0, 60.0, f"{ctrl} to answer the plant")
+            where = external_bag(sup) if "recorder" in external else str(bag)
+            elsewhere = f"; external: {', '.join(sorted(external))}" if external else ""
+            say(f"graph up ({mode}, {controller}); recording to {where}; logs in {run_dir / 'logs'}{elsewhere}. "
+                "Ctrl-C stops.")
             sup.wait(flag.is_set, float("inf"), "Ctrl-C")
             say("stopping: " + ", ".join(n for stage in STOP_ORDER for n in stage if n in graph.nodes))
             codes = graph.stop(STOP_ORDER)
-            say("stopped: " + ", ".join(f"{n} ({c})" for n, c in codes.items()) + f"; bag closed: {bag}")
+            closed = "" if "recorder" in external else f"; bag closed: {bag}"
+            say("stopped: " + ", ".join(f"{n} ({c})" for n, c in codes.items()) + closed)
     finally:
         restore()
     return 0
+
+
+def external_bag(sup: Supervisor) -> str:
+    """Where an external recorder writes, as its parameters say (a path on its own host)."""
+    output = sup.parameter("recorder", "output")
+    if output:
+        return f"{output} on the recorder's host"
+    return f"a new folder under {sup.parameter('recorder', 'runs_dir')!r} on the recorder's host"

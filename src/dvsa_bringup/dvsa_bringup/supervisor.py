@@ -1,35 +1,71 @@
 """The orchestrator's own ROS node: sees who is up, calls the graph's services, sends references."""
 from __future__ import annotations
 
+import os
 import time
-from typing import Any
+from contextlib import contextmanager
+from typing import Any, Iterable, Iterator
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
 from dvsa_interfaces.msg import ActuatorState, IdentificationResult
 from dvsa_interfaces.srv import ScheduleStiffness, SetStiffness
+from rcl_interfaces.srv import GetParameters
 from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from dvsa_sim import names, qos
 from dvsa_sim.model import JOINTS
 from dvsa_sim.rosutil import from_ns, make_executor, to_ns
 
-from .graph import Graph, NodeStartError, wait_for
+from .graph import Graph, NodeLost, NodeStartError, wait_for
 from .scenarios import Scenario
 
 
-class Supervisor:
-    """A node in the orchestrator's process, spun in bounded slices by whoever waits."""
+@contextmanager
+def environment(values: dict[str, str]) -> Iterator[None]:
+    """``os.environ.update(values)`` for the block only."""
+    old = {name: os.environ.get(name) for name in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for name, value in old.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
-    def __init__(self, graph: Graph) -> None:
+
+class Supervisor:
+    """A node in the orchestrator's process, spun in bounded slices by whoever waits.
+
+    ``external``: graph names of nodes started elsewhere (``--external``): waited for like the
+    others, then watched, since no local process tells when they end.
+    """
+
+    EXTERNAL_CHECK_PERIOD = 1.0  # wall s between checks that the external nodes are still there
+
+    def __init__(self, graph: Graph, external: Iterable[str] = ()) -> None:
         self.graph = graph
+        self.external = frozenset(external)
+        self._watched: set[str] = set()
+        self._next_check = 0.0
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, args=[])
-        self.node = Node("dvsa_orchestrator", namespace=names.NAMESPACE, context=self.context)
+        # rcl (at init) and Fast DDS (at the first node's participant) read these: the orchestrator's
+        # node discovers as far as the nodes it starts (SUBNET with --network), not the LOCALHOST
+        # default of the dvsa command.
+        with environment(graph.dds_env):
+            rclpy.init(context=self.context, args=[])
+            self.node = Node("dvsa_orchestrator", namespace=names.NAMESPACE, context=self.context)
         self.executor = make_executor(self.context)
         self.executor.add_node(self.node)
         self.sim_time = -1.0
         self.results: list[IdentificationResult] = []
+        # newest /diagnostics values per status name, e.g. "/dvsa/plant" -> {"step": "1234", ...}
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        self.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, qos.DIAGNOSTICS)
         self.node.create_subscription(ActuatorState, names.ACTUATOR_STATE, self._on_state, qos.STREAM)
         self.node.create_subscription(IdentificationResult, names.IDENTIFICATION, self.results.append, qos.RESULTS)
         self._reference_pub = self.node.create_publisher(JointTrajectory, names.REFERENCE, qos.LATCHED)
@@ -37,11 +73,45 @@ class Supervisor:
     def _on_state(self, msg: ActuatorState) -> None:
         self.sim_time = to_ns(msg.header.stamp) * 1e-9
 
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            self.diagnostics[st.name] = {kv.key: kv.value for kv in st.values} | {
+                "_message": st.message, "_stamp_ns": str(to_ns(msg.header.stamp))}
+
+    def diagnostic(self, node: str, key: str) -> float:
+        """The newest value of ``key`` in ``node``'s status as a number (NaN if not seen yet)."""
+        value = self.diagnostics.get(f"{names.NAMESPACE}/{node}", {}).get(key)
+        if value in ("True", "False"):
+            return float(value == "True")
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            return float("nan")
+
     def spin(self, seconds: float) -> None:
-        self.executor.spin_once(timeout_sec=seconds)
+        """Handle callbacks for ``seconds``: spin_once takes one event, and actuator_state alone
+        brings a thousand a second, so one call per slice would fall ever further behind."""
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            self.executor.spin_once(timeout_sec=left)
 
     def wait(self, condition: Any, timeout: float, what: str) -> None:
-        wait_for(condition, timeout, what, self.graph, self.spin)
+        def guarded() -> bool:
+            self._check_external()
+            return condition()
+
+        wait_for(guarded, timeout, what, self.graph, self.spin)
+
+    def _check_external(self) -> None:
+        """Raise NodeLost for an external node seen before and gone now (checked once a second)."""
+        now = time.monotonic()
+        if not self._watched or now < self._next_check:
+            return
+        self._next_check = now + self.EXTERNAL_CHECK_PERIOD
+        up = set(self.node.get_node_names_and_namespaces())
+        for name in sorted(self._watched):
+            if (name, names.NAMESPACE) not in up:
+                raise NodeLost(name)
 
     # -- who is up ------------------------------------------------------------------------------
     def node_up(self, name: str) -> bool:
@@ -59,7 +129,21 @@ class Supervisor:
 
     def wait_nodes(self, node_names: list[str], timeout: float = 30.0) -> None:
         for name in node_names:
-            self.wait(lambda n=name: self.node_up(n), timeout, f"node /dvsa/{name} to appear")
+            what = f"node /dvsa/{name} to appear"
+            if name in self.external:
+                what = (f"external node /dvsa/{name} to appear (it is not started here: is it running, on the "
+                        f"same ROS_DOMAIN_ID ({os.environ.get('ROS_DOMAIN_ID', '0')}), and do both sides use "
+                        f"--network / ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET?)")
+            self.wait(lambda n=name: self.node_up(n), timeout, what)
+            if name in self.external:
+                self._watched.add(name)
+
+    def parameter(self, node: str, name: str, timeout: float = 15.0) -> Any:
+        """The value of parameter ``name`` of node ``/dvsa/<node>`` (its get_parameters service)."""
+        reply = self.call(GetParameters, f"{node}/get_parameters", timeout, names=[name])
+        if len(reply.values) != 1:
+            raise NodeStartError(f"/dvsa/{node} did not report its parameter {name!r}")
+        return parameter_value_to_python(reply.values[0])
 
     # -- services -------------------------------------------------------------------------------
     def call(self, srv_type: Any, name: str, timeout: float = 15.0, **fields: Any) -> Any:

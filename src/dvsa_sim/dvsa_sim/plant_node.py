@@ -64,6 +64,9 @@ class PlantNode(Node):
         bits = declare(self, "initial_bits", 0, "clutches engaged until clutch_state says otherwise", minimum=0, maximum=7)
         self.command_timeout = declare(self, "command_timeout", 0.05, "older commands give zero torque [s, graph time]", minimum=0.0)
         self.lockstep_timeout = declare(self, "lockstep_timeout", 1.0, "lockstep: wall seconds without a command before saying so", minimum=0.01)
+        self.realtime_driver = declare(
+            self, "realtime_driver", "thread", "realtime: 'thread' steps in its own loop thread on absolute deadlines; "
+            "'timer' steps from an executor timer (one thread, same deadlines)", choices=("thread", "timer"))
         self.max_catch_up = declare(self, "max_catch_up", 200, "realtime: most late steps run back to back", minimum=1)
         substeps = declare(self, "backlash_substeps", 20, "RK4 sub-steps per step when backlash > 0", minimum=1)
         self.encoder_counts = declare(self, "encoder_counts", 0, "measured angles quantized to 2*pi/counts (0: off)", minimum=0)
@@ -119,8 +122,13 @@ class PlantNode(Node):
         if self.mode == "realtime":
             self._stamp_ns = self.get_clock().now().nanoseconds
             self._publish()
-            self._thread = threading.Thread(target=self._realtime_loop, name="plant-loop", daemon=True)
-            self._thread.start()
+            self.scheduler = DeadlineScheduler(self.actuator.dt, time.monotonic(), self.max_catch_up)
+            self._reported_skips = 0
+            if self.realtime_driver == "thread":
+                self._thread = threading.Thread(target=self._realtime_loop, name="plant-loop", daemon=True)
+                self._thread.start()
+            else:
+                self.create_timer(self.actuator.dt, self._run_due)
         else:
             self._publish()
             self.create_timer(self.ANNOUNCE_PERIOD / 2, self._check_lockstep)
@@ -206,29 +214,31 @@ class PlantNode(Node):
         return x.tolist()
 
     def _realtime_loop(self) -> None:
-        self.scheduler = DeadlineScheduler(self.actuator.dt, time.monotonic(), self.max_catch_up)
-        reported_skips = 0
         while not self._stop.is_set():
             wait = self.scheduler.next_deadline() - time.monotonic()
             if wait > 0 and self._stop.wait(wait):
                 break
-            before = self.scheduler.skipped_steps
-            due = self.scheduler.due(time.monotonic())
-            with self._lock:
-                if self.scheduler.skipped_steps != before:
-                    self._stamp_ns += (self.scheduler.skipped_steps - before) * self._dt_ns
-                try:
-                    for _ in range(due):
-                        self._advance()
-                except RCLError:
-                    if self.context.ok():
-                        raise
-                    return  # Ctrl-C shut the context down under us: close() follows
-            if self.scheduler.skipped_steps != reported_skips:
-                reported_skips = self.scheduler.skipped_steps
-                self.get_logger().warning(
-                    f"fell more than {self.max_catch_up} steps behind: skipped {reported_skips} steps "
-                    f"({reported_skips * self.actuator.dt:.3f} s of emulated time) so far")
+            try:
+                self._run_due()
+            except RCLError:
+                if self.context.ok():
+                    raise
+                return  # Ctrl-C shut the context down under us: close() follows
+
+    def _run_due(self) -> None:
+        """Run every step due by now (absolute deadlines: late ones back to back, counted)."""
+        before = self.scheduler.skipped_steps
+        due = self.scheduler.due(time.monotonic())
+        with self._lock:
+            if self.scheduler.skipped_steps != before:
+                self._stamp_ns += (self.scheduler.skipped_steps - before) * self._dt_ns
+            for _ in range(due):
+                self._advance()
+        if self.scheduler.skipped_steps != self._reported_skips:
+            self._reported_skips = self.scheduler.skipped_steps
+            self.get_logger().warning(
+                f"fell more than {self.max_catch_up} steps behind: skipped {self._reported_skips} steps "
+                f"({self._reported_skips * self.actuator.dt:.3f} s of emulated time) so far")
 
     def _check_lockstep(self) -> None:
         with self._lock:
