@@ -225,3 +225,35 @@ def test_clamp_and_reset_give_a_ringdown_on_the_released_joint(graph):
     load = np.array([j.position[1] for j in probe.joints])
     assert motor.min() < -0.05 and np.all(load == 0.0)   # rings through zero, load held
     assert probe.states[-1].load_clamped and not probe.states[-1].motor_clamped
+
+
+def test_two_controllers_at_once_are_reported_and_the_newest_stamp_wins(graph, ros_context):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from dvsa_sim.diagnostics import WARN, values_of
+
+    plant, probe, ex = graph("realtime", manager=False)
+    statuses: list = []
+    probe.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, lambda m: statuses.extend(m.status), qos.DIAGNOSTICS)
+    second = Node("second_controller", namespace=names.NAMESPACE, context=ros_context)
+    other = second.create_publisher(JointState, names.TORQUE_COMMAND, qos.STREAM)
+    ex.add_node(second)
+    try:
+        assert spin_until(ex, lambda: len(probe.joints) > 5, WAIT)
+
+        def answer(msg: JointState) -> list[float]:  # the second one answers the same state, older stamp
+            late = JointState(name=["motor", "load"], effort=[-2.0, 0.0])
+            late.header.stamp.sec, late.header.stamp.nanosec = divmod(to_ns(msg.header.stamp) - 5_000_000, 10**9)
+            other.publish(late)
+            return [2.0, 0.0]
+
+        probe.answer = answer
+        warned = lambda: any(s.name == "/dvsa/plant" and values_of(s)["command_publishers"] == "2" for s in statuses)
+        assert spin_until(ex, warned, WAIT), "no /diagnostics status counting two command publishers"
+        last = [s for s in statuses if s.name == "/dvsa/plant"][-1]
+        assert last.level == WARN and "2 command publishers" in last.message
+        assert probe.joints[-1].effort[0] == 2.0  # the newest stamp's command is applied
+    finally:
+        ex.remove_node(second)
+        ex.spin_once(timeout_sec=0.01)
+        second.destroy_node()

@@ -7,6 +7,7 @@ raw figures the tests assert on. ``bench/faults.py`` runs them all and prints th
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -57,6 +58,11 @@ def _count(run_dir: Path, node: str, text: str) -> int:
     return path.read_text(errors="replace").count(text) if path.exists() else 0
 
 
+def _log(run_dir: Path, node: str) -> str:
+    path = run_dir / "logs" / f"{node}.log"
+    return path.read_text(errors="replace") if path.exists() else ""
+
+
 def log_has(run_dir: Path, node: str, text: str) -> bool:
     return _count(run_dir, node, text) > 0
 
@@ -92,13 +98,22 @@ def controller_killed(run_dir: Path, controller: str = "lqr") -> dict[str, Any]:
         return result("controller SIGKILL, restarted 1 s later", "a restarted controller answers",
                       "no command after the restart", s["joint_states"]["lost_plant_to_recorder"], False, summary=s)
     last_before, first_after = int(stamps[i]), int(stamps[i + 1])
-    # From command_timeout + 1 step after the last command until the restart: tripped, zero torque.
-    limit = last_before + int(round((COMMAND_TIMEOUT + DT) * 1e9))
-    held = (act.stamp_ns >= limit) & (act.stamp_ns < first_after)
-    applied = (js.stamp_ns >= limit) & (js.stamp_ns < first_after)
-    zeroed = bool(held.any() and act.watchdog_tripped[held].all() and np.all(js.effort[applied] == 0.0))
-    tripped = act.stamp_ns[act.watchdog_tripped & (act.stamp_ns > last_before)]
-    trip_delay = float((tripped[0] - last_before) * 1e-9) if tripped.size else float("nan")
+    back_ns = int(logged[i + 1])  # wall time the restarted controller's first command was recorded
+    # The plant trips when its newest command is older than command_timeout (its log says how old);
+    # a command the recorder missed may move the trip later, so look from the last trip on.
+    span = (act.stamp_ns > last_before) & (act.stamp_ns < first_after)
+    tripped, stamps_in = act.watchdog_tripped[span], act.stamp_ns[span]
+    fresh = np.flatnonzero(~tripped)  # states still applying a command
+    start = fresh[-1] + 1 if fresh.size else 0  # the trip that lasts until the restart
+    trip_at = int(stamps_in[start]) if start < stamps_in.size else first_after
+    trip_delay = (trip_at - last_before) * 1e-9
+    ages = [float(a) * 1e-3 for t, a in re.findall(r"\[(\d+\.\d+)\] \[dvsa\.plant\]: watchdog: newest command is "
+                                                   r"([0-9.]+) ms old", _log(run_dir, "plant"))
+            if events["kill"] < float(t) * 1e9 < back_ns]  # trips while it was gone
+    held = (act.stamp_ns >= trip_at) & (act.stamp_ns < first_after)
+    applied = (js.stamp_ns >= trip_at + int(DT * 1e9)) & (js.stamp_ns < first_after)
+    zeroed = bool(held.any() and act.watchdog_tripped[held].all() and np.all(js.effort[applied] == 0.0)
+                  and ages and max(ages) <= COMMAND_TIMEOUT + DT + 1e-6)
     recovered = bool(np.any(~act.watchdog_tripped[act.stamp_ns > first_after + int(0.01e9)]))
     first_torque = float(np.max(np.abs(cmd.effort[order[i + 1]])))
     in_gap = (js.stamp_ns >= last_before) & (js.stamp_ns <= first_after)
@@ -113,8 +128,8 @@ def controller_killed(run_dir: Path, controller: str = "lqr") -> dict[str, Any]:
         "controller SIGKILL, restarted 1 s later",
         f"zero torque within {COMMAND_TIMEOUT * 1e3:g} ms + 1 step; joint_states unbroken; restart's first "
         f"torque <= {RESTART_TORQUE_BOUND:.2f} N*m",
-        f"watchdog {trip_delay * 1e3:.0f} ms after the last command (a stall may trip it earlier), zero torque "
-        f"from {COMMAND_TIMEOUT * 1e3 + 1:g} ms on: {zeroed}; {gap_js.size} states at {gap_rate:.0f} Hz while it was gone, {gap_missing} missing; first torque "
+        f"watchdog {trip_delay * 1e3:.0f} ms after the last recorded command (plant: newest command "
+        f"{max(ages or [float('nan')]) * 1e3:.0f} ms old), zero torque from then on: {zeroed}; {gap_js.size} states at {gap_rate:.0f} Hz while it was gone, {gap_missing} missing; first torque "
         f"{first_torque:.3f} N*m; watchdog cleared: {recovered}", lost, ok, trip_delay_s=trip_delay, zeroed=zeroed,
         first_torque=first_torque, recovered=recovered, gap_states=int(gap_js.size), gap_rate_hz=gap_rate,
         gap_missing=gap_missing, summary=s)

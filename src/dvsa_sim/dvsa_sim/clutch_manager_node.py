@@ -27,7 +27,8 @@ class ClutchManagerNode(Node):
         self.k0 = declare(self, "k0", 7.16, "stiffness of the smallest spring K0 [N*m/rad]", minimum=0.0)
         self.initial_bits = declare(self, "initial_bits", 0, "bits to publish if no plant is on the graph after learn_timeout",
                                     minimum=0, maximum=7)
-        self.learn_timeout = declare(self, "learn_timeout", 2.0, "seconds to wait for the plant's bits at start",
+        self.learn_timeout = declare(self, "learn_timeout", 10.0, "seconds to wait for the plant's bits at start "
+                                     "(long: a loaded host can take seconds to match a restarted manager)",
                                      minimum=0.0)
         self.plan: ClutchPlan | None = None
         self._timeouts = 0

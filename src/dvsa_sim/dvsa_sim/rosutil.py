@@ -2,13 +2,16 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
+import time
 from typing import Any, Callable, Sequence
 
 import rclpy
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -88,10 +91,38 @@ def apply_cpu_affinity(node: Node) -> None:
     node.get_logger().info(f"pinned to CPUs {sorted(set(cpus))}")
 
 
+def _interrupt(signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def flush_publishers(node: Node, timeout: float = 3.0) -> None:
+    """Wait (bounded) until every reliable subscriber acknowledged what ``node`` published.
+
+    A node that stops drops what its reliable writers still owe: a lost packet is only repaired
+    on the next heartbeat (~3 s in Fast DDS), so a recorder would miss the last commands.
+    """
+    from rclpy.duration import Duration
+    from rclpy.qos import ReliabilityPolicy
+
+    deadline = time.monotonic() + timeout
+    for pub in list(node.publishers):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE and pub.get_subscription_count():
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Entry point body for a console script: init, build the node, spin until SIGINT/SIGTERM."""
+    """Entry point body for a console script: init, build the node, spin until SIGINT/SIGTERM.
+
+    rclpy's own signal handlers shut the context down at once, before the node could close its
+    outputs or flush its publishers; here SIGINT and SIGTERM end the spin and the node then
+    closes, flushes (bounded) and is destroyed before rclpy shuts down.
+    """
     keep_dds_local()
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+    rclpy.init(args=list(args) if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     code = 0
     try:
@@ -110,7 +141,10 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         if callable(close):
             close()
         if node is not None:
+            flush_publishers(node)
             node.destroy_node()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         if rclpy.ok():
             rclpy.shutdown()
     return code
