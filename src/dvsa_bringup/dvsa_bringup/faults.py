@@ -93,10 +93,10 @@ def controller_killed(run_dir: Path, controller: str = "lqr") -> dict[str, Any]:
     cmd, act, js = run.torque_command, run.actuator_state, run.joint_states
     order = np.argsort(cmd.stamp_ns, kind="stable")
     stamps, logged = cmd.stamp_ns[order], cmd.log_ns[order]
-    i = int(np.flatnonzero(logged < events["kill"])[-1])  # the dead controller's last command
-    if i + 1 >= stamps.size:
+    if "answering" not in events or stamps.size < 2:
         return result("controller SIGKILL, restarted 1 s later", "a restarted controller answers",
                       "no command after the restart", s["joint_states"]["lost_plant_to_recorder"], False, summary=s)
+    i = int(np.argmax(np.diff(stamps)))  # the silence from the kill to the restart (>= 1 s; others ~1 ms)
     last_before, first_after = int(stamps[i]), int(stamps[i + 1])
     back_ns = int(logged[i + 1])  # wall time the restarted controller's first command was recorded
     # The plant trips when its newest command is older than command_timeout (its log says how old);

@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 import time
 from typing import Any, Callable, Sequence
 
@@ -91,26 +92,25 @@ def apply_cpu_affinity(node: Node) -> None:
     node.get_logger().info(f"pinned to CPUs {sorted(set(cpus))}")
 
 
-def _interrupt(signum: int, _frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
-def flush_publishers(node: Node, timeout: float = 3.0) -> None:
+def flush_publishers(node: Node, timeout: float = 3.0) -> list[str]:
     """Wait (bounded) until every reliable subscriber acknowledged what ``node`` published.
 
     A node that stops drops what its reliable writers still owe: a lost packet is only repaired
     on the next heartbeat (~3 s in Fast DDS), so a recorder would miss the last commands.
+    Returns the topics whose subscribers had not acknowledged everything in time.
     """
     from rclpy.duration import Duration
     from rclpy.qos import ReliabilityPolicy
 
     deadline = time.monotonic() + timeout
+    late = []
     for pub in list(node.publishers):
-        left = deadline - time.monotonic()
-        if left <= 0:
-            break
-        if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE and pub.get_subscription_count():
-            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
+        if pub.qos_profile.reliability != ReliabilityPolicy.RELIABLE or not pub.get_subscription_count():
+            continue
+        left = max(deadline - time.monotonic(), 0.0)
+        if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
+            late.append(pub.topic_name)
+    return late
 
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
@@ -122,7 +122,8 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     """
     keep_dds_local()
     rclpy.init(args=list(args) if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop = threading.Event()  # set by SIGINT/SIGTERM; the spin loop sees it within 0.1 s
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     code = 0
     try:
@@ -130,7 +131,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         apply_cpu_affinity(node)
         executor = make_executor()
         executor.add_node(node)
-        spin_until_shutdown(executor)
+        spin_until_shutdown(executor, stop.is_set)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - a node that cannot start says why and exits non-zero
@@ -141,7 +142,10 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         if callable(close):
             close()
         if node is not None:
-            flush_publishers(node)
+            late = flush_publishers(node)
+            if late:
+                node.get_logger().warning(f"subscribers of {', '.join(late)} did not acknowledge everything "
+                                          "within 3 s: they may miss the last messages")
             node.destroy_node()
         for s, handler in previous.items():
             signal.signal(s, handler)
