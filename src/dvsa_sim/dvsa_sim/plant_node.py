@@ -64,9 +64,6 @@ class PlantNode(Node):
         bits = declare(self, "initial_bits", 0, "clutches engaged until clutch_state says otherwise", minimum=0, maximum=7)
         self.command_timeout = declare(self, "command_timeout", 0.05, "older commands give zero torque [s, graph time]", minimum=0.0)
         self.lockstep_timeout = declare(self, "lockstep_timeout", 1.0, "lockstep: wall seconds without a command before saying so", minimum=0.01)
-        self.realtime_driver = declare(
-            self, "realtime_driver", "thread", "realtime: 'thread' steps in its own loop thread on absolute deadlines; "
-            "'timer' steps from an executor timer (one thread, same deadlines)", choices=("thread", "timer"))
         self.max_catch_up = declare(self, "max_catch_up", 200, "realtime: most late steps run back to back", minimum=1)
         substeps = declare(self, "backlash_substeps", 20, "RK4 sub-steps per step when backlash > 0", minimum=1)
         self.encoder_counts = declare(self, "encoder_counts", 0, "measured angles quantized to 2*pi/counts (0: off)", minimum=0)
@@ -124,11 +121,10 @@ class PlantNode(Node):
             self._publish()
             self.scheduler = DeadlineScheduler(self.actuator.dt, time.monotonic(), self.max_catch_up)
             self._reported_skips = 0
-            if self.realtime_driver == "thread":
-                self._thread = threading.Thread(target=self._realtime_loop, name="plant-loop", daemon=True)
-                self._thread.start()
-            else:
-                self.create_timer(self.actuator.dt, self._run_due)
+            # A loop thread on absolute deadlines: an executor timer stepping the same way measured
+            # no better here (latency and jitter are set by the host's load), and rclpy timers drop ticks.
+            self._thread = threading.Thread(target=self._realtime_loop, name="plant-loop", daemon=True)
+            self._thread.start()
         else:
             self._publish()
             self.create_timer(self.ANNOUNCE_PERIOD / 2, self._check_lockstep)
