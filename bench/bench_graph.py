@@ -35,7 +35,11 @@ def rows_of(r: dict, bare: dict[str, float] | None) -> list[tuple[str, str, str]
         rows += [
             ("bare deadline loop p50 / p99 / max [ms]", "{p50:.2f} / {p99:.2f} / {max:.1f}".format(**bare), "(host floor)"),
             ("p99 ratio graph / bare loop", f"{js['inter_arrival_ms']['p99'] / bare['p99']:.2f}", "<= 1.2")]
-    rows.append(("closed-loop latency p50 / p99 [ms]", f"{lat['p50']:.2f} / {lat['p99']:.2f}", "p50 <= 0.6"))
+    win = r["latency_1s_windows_ms"]
+    rows.append(("closed-loop latency p50 / p99, per-second median [ms]", f"{win['p50']:.2f} / {win['p99']:.2f}",
+                 "p50 <= 0.6"))
+    rows.append(("  worst second's p99; whole run incl. start p50 / p99 [ms]",
+                 f"{win['p99_worst']:.1f}; {lat['p50']:.2f} / {lat['p99']:.1f}", ""))
     for name, p in r["processes"].items():
         rows.append((f"{name}: CPU, RSS start -> end", f"{p['cpu_percent']:.0f} %, {p['rss_start_mb']:.1f} -> "
                      f"{p['rss_end_mb']:.1f} MB", "growth < 5 MB"))

@@ -45,7 +45,7 @@ def plant_rows(r: dict) -> list[Row]:
 
 
 def graph_rows(r: dict) -> list[Row]:
-    js, c, lat = r["joint_states"], r["controller"], r["latency_ms"]
+    js, c = r["joint_states"], r["controller"]
     growth = max(p["rss_growth_mb"] for p in r["processes"].values())
     cpu = ", ".join(f"{n} {p['cpu_percent']:.0f}" for n, p in r["processes"].items())
     return [(f"graph {r['seconds']:.0f} s: joint_states rate [Hz]", f"{js['rate_hz']:.2f}", ">= 999"),
@@ -54,7 +54,8 @@ def graph_rows(r: dict) -> list[Row]:
              f"{c['lost_controller_to_plant']:.0f}", "0, 0"),
             ("graph: states answered", f"{100 * c['answered_fraction']:.3f} %", ">= 99.9 %"),
             ("graph: inter-arrival p99 / bare-loop p99", f"{r['p99_ratio_to_bare_loop']:.2f}", "<= 1.2"),
-            ("graph: closed-loop latency p50 / p99 [ms]", f"{lat['p50']:.2f} / {lat['p99']:.2f}", "p50 <= 0.6"),
+            ("graph: closed-loop latency p50 / p99 [ms] (per-second medians)",
+             f"{r['latency_1s_windows_ms']['p50']:.2f} / {r['latency_1s_windows_ms']['p99']:.2f}", "p50 <= 0.6"),
             ("graph: CPU % per process", cpu, ""),
             ("graph: worst RSS growth [MB]", f"{growth:.2f}", "< 5")]
 

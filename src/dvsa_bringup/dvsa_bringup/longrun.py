@@ -157,6 +157,7 @@ def summarize(bag: Path, seconds: float, first: dict[str, ProcSample], last: dic
             "lost_controller_to_plant": float(len(cmd) - commands_at_plant),
         },
         "latency_ms": {k: float(plant.get(f"latency_{k}_ms", "nan")) for k in ("p50", "p99", "max")},
+        "latency_1s_windows_ms": window_latency(run.diagnostics, w0, w1),
         "processes": {n: {"cpu_percent": 100 * (last[n].cpu - first[n].cpu) / (last[n].wall - first[n].wall),
                           "rss_start_mb": first[n].rss_mb, "rss_end_mb": last[n].rss_mb,
                           "rss_growth_mb": last[n].rss_mb - first[n].rss_mb} for n in last},
@@ -165,3 +166,16 @@ def summarize(bag: Path, seconds: float, first: dict[str, ProcSample], last: dic
         "bag_truncated": run.truncated,
         "watchdog_trips": int(np.count_nonzero(np.diff(act.watchdog_tripped.astype(int)) == 1)) if len(act) else 0,
     }
+
+
+def window_latency(statuses: Sequence[dict[str, Any]], w0: int, w1: int) -> dict[str, float]:
+    """Closed-loop latency inside the measured window, from the plant's per-second statuses [ms]:
+    the median over seconds of each second's p50 and p99, and the worst second's p99."""
+    rows = [(float(d["values"]["window_latency_p50_ms"]), float(d["values"]["window_latency_p99_ms"]))
+            for d in statuses if d["name"] == f"{names.NAMESPACE}/{names.PLANT}" and w0 <= d["log_ns"] <= w1
+            and "window_latency_p50_ms" in d["values"] and int(d["values"].get("window_commands", 0)) > 0]
+    if not rows:
+        return {"p50": float("nan"), "p99": float("nan"), "p99_worst": float("nan"), "seconds": 0}
+    p50, p99 = np.array(rows).T
+    return {"p50": float(np.median(p50)), "p99": float(np.median(p99)), "p99_worst": float(p99.max()),
+            "seconds": len(rows)}

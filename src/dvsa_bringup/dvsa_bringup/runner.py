@@ -100,7 +100,8 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
         files = [default_parameter_file(), *params_files]
         if ctrl not in external:
             # min_subscribers: answer only once plant and recorder both hear the commands.
-            graph.start(ctrl, ctrl, {"min_subscribers": 2, **scenario.extra_parameters, **sim_params(scenario.mode)},
+            graph.start(ctrl, ctrl, {"min_subscribers": 2, "require_reference": True, **scenario.extra_parameters,
+                                     **sim_params(scenario.mode)},
                         files)
         else:
             sup.wait_nodes([ctrl])

@@ -63,6 +63,9 @@ class ControllerNode(Node):
         self.ramp_time = declare(
             self, "ramp_time", 0.05, "a controller (re)started on a running plant (first state not at t = 0) "
             "ramps its torque linearly from zero over this long [s], so a restart gives no torque step", minimum=0.0)
+        self.require_reference = declare(
+            self, "require_reference", False, "answer no state before a reference arrived (scenarios: the "
+            "trajectory then starts on the step it names, not on whichever step the latched reference met)")
         underactuated = declare(self, "underactuated", False,
                                 "T_ext is not ours: command T_in only (T_ext = 0) and track theta_L")
         warn = self.get_logger().warning
@@ -177,6 +180,8 @@ class ControllerNode(Node):
         self.states += 1
         if self._command_pub.get_subscription_count() < self.min_subscribers:
             return  # lockstep: the plant announces the waiting state again
+        if self.require_reference and self.holder.trajectory is None:
+            return
         try:
             pos = order_by_joint(msg.name, msg.position, "joint_states position")
             vel = order_by_joint(msg.name, msg.velocity, "joint_states velocity")

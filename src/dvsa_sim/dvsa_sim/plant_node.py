@@ -91,7 +91,8 @@ class PlantNode(Node):
         self._timed_out = False
         self.published = 0
         self.commands = 0
-        self.latency = diagnostics.LatencyHistogram()
+        self.latency = diagnostics.LatencyHistogram()  # since start
+        self._latency_window = diagnostics.LatencyHistogram()  # since the last status
         self._ring_stamp = np.full(self._RING, -1, dtype=np.int64)
         self._ring_time = np.zeros(self._RING)
         self._command_publishers = 0
@@ -280,7 +281,9 @@ class PlantNode(Node):
         i = (stamp // self._dt_ns) % self._RING
         if self._ring_stamp[i] == stamp:
             self.commands += 1
-            self.latency.add(time.monotonic() - self._ring_time[i])
+            latency = time.monotonic() - self._ring_time[i]
+            self.latency.add(latency)
+            self._latency_window.add(latency)
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
@@ -307,7 +310,12 @@ class PlantNode(Node):
             "watchdog_tripped": self.tripped, "command_publishers": publishers,
             "latency_p50_ms": self.latency.percentile(50) * 1e3, "latency_p99_ms": self.latency.percentile(99) * 1e3,
             "latency_max_ms": self.latency.maximum * 1e3,
+            # the same over the last period only (steady-state figures without start-up transients)
+            "window_latency_p50_ms": self._latency_window.percentile(50) * 1e3,
+            "window_latency_p99_ms": self._latency_window.percentile(99) * 1e3,
+            "window_commands": self._latency_window.total,
         }
+        self._latency_window = diagnostics.LatencyHistogram()
         level = diagnostics.WARN if problems else diagnostics.OK
         return diagnostics.status(f"{names.NAMESPACE}/{names.PLANT}", level, "; ".join(problems) or "stepping", values)
 
