@@ -63,6 +63,7 @@ class Supervisor:
         self.executor.add_node(self.node)
         self.sim_time = -1.0
         self.results: list[IdentificationResult] = []
+        self._clients: dict[str, Any] = {}
         # newest /diagnostics values per status name, e.g. "/dvsa/plant" -> {"step": "1234", ...}
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.node.create_subscription(DiagnosticArray, names.DIAGNOSTICS, self._on_diagnostics, qos.DIAGNOSTICS)
@@ -147,14 +148,19 @@ class Supervisor:
 
     # -- services -------------------------------------------------------------------------------
     def call(self, srv_type: Any, name: str, timeout: float = 15.0, **fields: Any) -> Any:
-        client = self.node.create_client(srv_type, name)
+        # One client per service, kept: a fresh client's first response can be lost when the
+        # server's reply writer has not matched it yet (service_is_ready sees only the request side).
+        client = self._clients.get(name)
+        if client is None:
+            client = self._clients[name] = self.node.create_client(srv_type, name)
+        self.wait(client.service_is_ready, timeout, f"service /dvsa/{name}")
+        future = client.call_async(srv_type.Request(**fields))
         try:
-            self.wait(client.service_is_ready, timeout, f"service /dvsa/{name}")
-            future = client.call_async(srv_type.Request(**fields))
             self.wait(future.done, timeout, f"an answer from /dvsa/{name}")
-            reply = future.result()
-        finally:
-            self.node.destroy_client(client)
+        except NodeStartError:
+            client.remove_pending_request(future)
+            raise
+        reply = future.result()
         if hasattr(reply, "success") and not reply.success:
             raise NodeStartError(f"/dvsa/{name} refused: {reply.message}")
         return reply
