@@ -4,8 +4,10 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
+from dvsa_bringup.longrun import gap_stats_ms
 
 # A bare Python loop sleeping to absolute 1 ms deadlines, no ROS: what this host allows at best.
 BARE_LOOP = """
@@ -29,8 +31,14 @@ def bare_loop_gaps(proc: subprocess.Popen, timeout: float) -> dict[str, float]:
 
 def gaps_ms(t: np.ndarray) -> dict[str, float]:
     """Inter-arrival p50 / p99 / max [ms] of times ``t`` [s]."""
-    d = np.diff(t) * 1e3
-    return {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)), "max": float(d.max())}
+    return gap_stats_ms(np.asarray(t) * 1e9)
+
+
+def write_json(path: Path | None, data: object) -> None:
+    """Write a benchmark's figures to ``path`` (if given), creating its folder."""
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=1, default=str))
 
 
 def print_rows(rows: list[tuple[str, str, str]]) -> None:

@@ -6,7 +6,6 @@ no-ROS simulation of the same scenario.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import tempfile
@@ -17,7 +16,7 @@ import numpy as np
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))
 
-from _common import print_rows  # noqa: E402
+from _common import print_rows, write_json  # noqa: E402
 from dvsa_bringup import scenarios as scenario_file  # noqa: E402
 from dvsa_bringup.bag import read_run  # noqa: E402
 from dvsa_bringup.runner import run_scenario  # noqa: E402
@@ -79,10 +78,7 @@ def main() -> None:
     for name, g in graph.items():
         rows.append((f"{name}: RMS graph / no-ROS (motor, load)", f"{g['ratio'][0]:.4f}, {g['ratio'][1]:.4f}", "<= 1.05"))
     print_rows(rows)
-    if a.json:
-        a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps({"closed_form_max_error_rad": closed, "graph_vs_simulation": graph,
-                                      "rows": rows}, indent=1))
+    write_json(a.json, {"closed_form_max_error_rad": closed, "graph_vs_simulation": graph, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ Prints each figure with its target and writes JSON. A bare deadline loop runs be
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import tempfile
 from pathlib import Path
@@ -16,7 +15,7 @@ from pathlib import Path
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))
 
-from _common import bare_loop_gaps, print_rows, start_bare_loop  # noqa: E402
+from _common import bare_loop_gaps, print_rows, start_bare_loop, write_json  # noqa: E402
 from dvsa_bringup.longrun import run_realtime_graph  # noqa: E402
 
 
@@ -73,9 +72,7 @@ def main() -> None:
     r["p99_ratio_to_bare_loop"] = r["joint_states"]["inter_arrival_ms"]["p99"] / bare["p99"]
     r.pop("bag")
     print_rows(rows_of(r, bare))
-    if a.json:
-        a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps(r, indent=1))
+    write_json(a.json, r)
 
 
 if __name__ == "__main__":

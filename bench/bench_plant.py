@@ -9,7 +9,6 @@ inter-tick p99 is printed beside the plant's (the ratio is what we control).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
 import subprocess
@@ -31,7 +30,7 @@ from dvsa_sim import names, qos  # noqa: E402
 from dvsa_sim.plant_node import PlantNode  # noqa: E402
 from dvsa_sim.rosutil import make_executor, to_ns  # noqa: E402
 
-from _common import bare_loop_gaps, gaps_ms, print_rows, start_bare_loop  # noqa: E402
+from _common import bare_loop_gaps, gaps_ms, print_rows, start_bare_loop, write_json  # noqa: E402
 
 BIN = Path(sys.executable).parent
 def stop_plant_and_listener(plant: subprocess.Popen, ex, node: Node, ctx) -> None:
@@ -176,9 +175,7 @@ def main() -> None:
         ("  the same, both on one CPU (cpu_affinity)", f"{res['lockstep_steps_per_s']['across_processes_one_cpu']:.0f}", ">= 2500"),
     ]
     print_rows(rows)
-    if a.json:
-        a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps(res, indent=1))
+    write_json(a.json, res)
 
 
 if __name__ == "__main__":

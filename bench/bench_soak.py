@@ -8,7 +8,6 @@ Targets: 0 messages lost, no drift, RSS growth under 5 MB per process, bag size 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import tempfile
 from pathlib import Path
@@ -16,7 +15,7 @@ from pathlib import Path
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))
 
-from _common import print_rows  # noqa: E402
+from _common import print_rows, write_json  # noqa: E402
 from bench_graph import rows_of  # noqa: E402
 from dvsa_bringup.longrun import run_realtime_graph  # noqa: E402
 
@@ -35,9 +34,7 @@ def main() -> None:
     rows = rows_of(r, None)
     rows.append(("bag rate [MB/min]", f"{r['bag_mb_per_min']:.2f}", "steady"))
     print_rows(rows)
-    if a.json:
-        a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps(r, indent=1))
+    write_json(a.json, r)
 
 
 if __name__ == "__main__":

@@ -5,7 +5,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import tempfile
@@ -17,6 +16,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))
 from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
+from _common import write_json  # noqa: E402
 from dvsa_bringup import faults  # noqa: E402
 
 
@@ -43,8 +43,7 @@ def main() -> int:
     for r in rows:
         table.add_row(r["fault"], r["expected"], r["observed"], str(r["lost"]), "yes" if r["ok"] else "NO")
     Console(width=200).print(table)
-    a.json.parent.mkdir(parents=True, exist_ok=True)
-    a.json.write_text(json.dumps(rows, indent=1, default=str))
+    write_json(a.json, rows)
     print(f"wrote {a.json}")
     return 0 if all(r["ok"] for r in rows) else 1
 

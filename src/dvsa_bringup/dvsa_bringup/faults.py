@@ -24,7 +24,7 @@ from dvsa_sim.model import ActuatorParams
 
 from .bag import read_run
 from .graph import Graph
-from .longrun import CONTROLLER_PARAMS, back_and_forth, run_realtime_graph
+from .longrun import CONTROLLER_PARAMS, back_and_forth, lost_states, run_realtime_graph
 from .runner import STOP_ORDER, start_base
 from .scenarios import Scenario
 from .supervisor import Supervisor
@@ -46,25 +46,13 @@ def kill(graph: Graph, name: str, sig: int = signal.SIGKILL) -> None:
         node.proc.wait(timeout=20)
 
 
-def lost_by_stamps(stamps_ns: np.ndarray, skipped: int = 0, dt: float = DT) -> int:
-    """States missing from a recorded span: expected from the stamps (minus skipped steps) - held."""
-    if stamps_ns.size < 2:
-        return 0
-    return int(round((stamps_ns[-1] - stamps_ns[0]) * 1e-9 / dt)) + 1 - skipped - int(np.unique(stamps_ns).size)
-
-
-def _count(run_dir: Path, node: str, text: str) -> int:
-    path = run_dir / "logs" / f"{node}.log"
-    return path.read_text(errors="replace").count(text) if path.exists() else 0
-
-
 def _log(run_dir: Path, node: str) -> str:
     path = run_dir / "logs" / f"{node}.log"
     return path.read_text(errors="replace") if path.exists() else ""
 
 
 def log_has(run_dir: Path, node: str, text: str) -> bool:
-    return _count(run_dir, node, text) > 0
+    return text in _log(run_dir, node)
 
 
 def result(fault: str, expected: str, observed: str, lost: int, ok: bool, **figures: Any) -> dict[str, Any]:
@@ -119,7 +107,7 @@ def controller_killed(run_dir: Path, controller: str = "lqr") -> dict[str, Any]:
     in_gap = (js.stamp_ns >= last_before) & (js.stamp_ns <= first_after)
     gap_js = js.stamp_ns[in_gap]
     span = (act.stamp_ns >= last_before) & (act.stamp_ns <= first_after)
-    gap_missing = lost_by_stamps(gap_js, int(np.ptp(act.skipped_steps[span])) if span.any() else 0)
+    gap_missing = lost_states(gap_js, int(np.ptp(act.skipped_steps[span])) if span.any() else 0)
     gap_rate = float((gap_js.size - 1) / (np.ptp(js.log_ns[in_gap]) * 1e-9)) if gap_js.size > 1 else float("nan")
     lost = s["joint_states"]["lost_plant_to_recorder"]
     ok = (zeroed and recovered and first_torque <= RESTART_TORQUE_BOUND
@@ -149,7 +137,7 @@ def clutch_manager_restarted(run_dir: Path) -> dict[str, Any]:
         if elapsed >= 1.5 and "restart" not in events:
             graph.start(names.CLUTCH_MANAGER, names.CLUTCH_MANAGER, {"initial_bits": 0}, [default_parameter_file()])
             events["restart"] = time.time_ns()
-        if "restart" in events and "learned" not in events and _count(run_dir, names.CLUTCH_MANAGER, "(learned from the plant)") >= 2:
+        if "restart" in events and "learned" not in events and _log(run_dir, names.CLUTCH_MANAGER).count("(learned from the plant)") >= 2:
             events["learned"] = elapsed
         return "learned" not in events or elapsed < events["learned"] + 1.0
 
@@ -243,7 +231,7 @@ def lockstep_controller_gone(run_dir: Path) -> dict[str, Any]:
         sup.wait(lambda: sup.sim_time >= held + 0.5, 60.0, "stepping to resume")
         graph.stop(STOP_ORDER)
     js = read_run(bag).joint_states
-    lost = lost_by_stamps(js.stamp_ns)
+    lost = lost_states(js.stamp_ns)
     resumed = log_has(run_dir, "plant", "stepping again")
     ok = held_after - held <= DT + 1e-9 and resumed and lost == 0
     return result(
@@ -281,7 +269,7 @@ def crash_under_dvsa(run_dir: Path) -> dict[str, Any]:
     run = read_run(bag)
     names_it = "lqr_controller" in err and "-9" in err and "last lines" in err
     act = run.actuator_state
-    lost = lost_by_stamps(run.joint_states.stamp_ns, int(np.ptp(act.skipped_steps)) if len(act) else 0)
+    lost = lost_states(run.joint_states.stamp_ns, int(np.ptp(act.skipped_steps)) if len(act) else 0)
     ok = proc.returncode not in (0, None) and names_it and not run.truncated and not left and lost == 0
     return result(
         "controller SIGKILL under dvsa scenario",

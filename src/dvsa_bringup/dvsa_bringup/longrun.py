@@ -20,6 +20,7 @@ from dvsa_sim.config import default_parameter_file
 
 from .bag import read_run
 from .graph import Graph
+from .metrics import missing_steps, percentiles
 from .runner import CONTROLLER_EXE, STOP_ORDER, start_base
 from .scenarios import Scenario, Waypoint
 from .supervisor import Supervisor
@@ -57,10 +58,14 @@ def back_and_forth(seconds: float, amplitude: float = 0.5, period: float = 2.0) 
 
 
 def gap_stats_ms(times_ns: np.ndarray) -> dict[str, float]:
-    d = np.diff(np.sort(times_ns)) * 1e-6
-    if d.size == 0:
-        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
-    return {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)), "max": float(d.max())}
+    """Inter-arrival p50 / p99 / max [ms] of arrival times [ns]."""
+    stats = percentiles(np.diff(np.sort(times_ns)) * 1e-6)
+    return {k: stats[k] for k in ("p50", "p99", "max")}
+
+
+def lost_states(stamps_ns: np.ndarray, skipped: int = 0, dt_ns: int = 1_000_000) -> int:
+    """States missing from a recorded stream: the gaps in its stamps, less the steps the plant skipped."""
+    return missing_steps(stamps_ns, dt_ns) - skipped
 
 
 def run_realtime_graph(run_dir: Path, seconds: float, *, controller: str = "lqr", switch_period: float = 0.0,
@@ -132,7 +137,7 @@ def summarize(bag: Path, seconds: float, first: dict[str, ProcSample], last: dic
     js, cmd, act = run.joint_states, run.torque_command, run.actuator_state
     dt_ns = int(np.median(np.diff(js.stamp_ns))) if len(js) > 1 else 1_000_000
     skipped = int(act.skipped_steps[-1]) if len(act) else 0
-    expected = int((js.stamp_ns[-1] - js.stamp_ns[0]) // dt_ns) + 1 - skipped
+    lost = lost_states(js.stamp_ns, skipped, dt_ns)
     w0, w1 = window_ns
     in_window = (js.log_ns >= w0) & (js.log_ns <= w1)
     answered_span = (js.stamp_ns >= cmd.stamp_ns.min()) & (js.stamp_ns <= cmd.stamp_ns.max()) if len(cmd) else in_window
@@ -146,7 +151,7 @@ def summarize(bag: Path, seconds: float, first: dict[str, ProcSample], last: dic
         "joint_states": {
             "rate_hz": float(in_window.sum() / ((w1 - w0) * 1e-9)),
             "inter_arrival_ms": gap_stats_ms(js.log_ns[in_window]),
-            "published_expected": expected, "recorded": len(js), "lost_plant_to_recorder": expected - len(js),
+            "published_expected": len(js) + lost, "recorded": len(js), "lost_plant_to_recorder": lost,
             "duplicates": int(run.duplicates.get("/dvsa/joint_states", 0)),
         },
         "drift_steps": float(drift), "drift_over_s": float((s1 - s0) * 1e-9), "late_steps": int(act.late_steps[-1]) if len(act) else 0, "skipped_steps": skipped,

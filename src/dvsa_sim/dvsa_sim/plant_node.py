@@ -16,7 +16,7 @@ from dvsa_interfaces.msg import ActuatorState, ClutchState
 from dvsa_interfaces.srv import Clamp, ResetState
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -220,7 +220,7 @@ class PlantNode(Node):
             except RCLError:
                 if self.context.ok():
                     raise
-                return  # Ctrl-C shut the context down under us: close() follows
+                return  # the context was shut down under us (an embedding program): close() follows
 
     def _run_due(self) -> None:
         """Run every step due by now (absolute deadlines: late ones back to back, counted)."""
@@ -296,7 +296,7 @@ class PlantNode(Node):
             status = self._status(publishers)
         self._diagnostics_pub.publish(diagnostics.array(stamp, status))
 
-    def _status(self, publishers: int):
+    def _status(self, publishers: int) -> DiagnosticStatus:
         late = self.scheduler.late_steps if self.scheduler else 0
         skipped = self.scheduler.skipped_steps if self.scheduler else 0
         problems = [text for flag, text in (
