@@ -98,10 +98,12 @@ def controller_killed(run_dir: Path, controller: str = "lqr") -> dict[str, Any]:
     ages = [float(a) * 1e-3 for t, a in re.findall(r"\[(\d+\.\d+)\] \[dvsa\.plant\]: watchdog: newest command is "
                                                    r"([0-9.]+) ms old", _log(run_dir, "plant"))
             if events["kill"] < float(t) * 1e9 < back_ns]  # trips while it was gone
+    # Time the plant skipped (a host stall past max_catch_up) ages the command at once.
+    skipped_ms = int(np.ptp(act.skipped_steps[span])) if span.any() else 0
     held = (act.stamp_ns >= trip_at) & (act.stamp_ns < first_after)
     applied = (js.stamp_ns >= trip_at + int(DT * 1e9)) & (js.stamp_ns < first_after)
     zeroed = bool(held.any() and act.watchdog_tripped[held].all() and np.all(js.effort[applied] == 0.0)
-                  and ages and max(ages) <= COMMAND_TIMEOUT + DT + 1e-6)
+                  and ages and max(ages) <= COMMAND_TIMEOUT + DT + skipped_ms * DT + 1e-6)
     recovered = bool(np.any(~act.watchdog_tripped[act.stamp_ns > first_after + int(0.01e9)]))
     first_torque = float(np.max(np.abs(cmd.effort[order[i + 1]])))
     in_gap = (js.stamp_ns >= last_before) & (js.stamp_ns <= first_after)
@@ -144,7 +146,9 @@ def clutch_manager_restarted(run_dir: Path) -> dict[str, Any]:
     s = run_realtime_graph(run_dir, 2.5, during=during)
     run = read_run(Path(s["bag"]))
     act = run.actuator_state
-    after_set = act.bits[act.log_ns > events["set"] + int(0.1e9)]
+    # From the step the set took effect on (stamps, not arrival times: a stall delays arrivals).
+    took = np.flatnonzero((act.bits == 5) & (act.log_ns > events["set"]))
+    after_set = act.bits[took[0]:] if took.size else act.bits[:0]
     republished = [c.bits for c in run.clutch_state if c.log_ns > events["restart"]]
     lost = s["joint_states"]["lost_plant_to_recorder"]
     switched = sorted(set(after_set.tolist()))
