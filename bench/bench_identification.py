@@ -32,7 +32,7 @@ from dvsa_ident.identifier_node import IdentifierNode  # noqa: E402
 from dvsa_ident.report import error_growth_table, identification_tables, worst_errors  # noqa: E402
 from dvsa_sim.clutch_manager_node import ClutchManagerNode  # noqa: E402
 from dvsa_sim.plant_node import PlantNode  # noqa: E402
-from dvsa_sim.rosutil import make_executor  # noqa: E402
+from dvsa_common.rosutil import make_executor  # noqa: E402
 
 TARGETS = {"noise-free": 0.0005, "sensors": 0.01}  # fractions: 0.05 % and 1 %
 

@@ -26,9 +26,9 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
-from dvsa_sim import names, qos  # noqa: E402
+from dvsa_common import names, qos  # noqa: E402
 from dvsa_sim.plant_node import PlantNode  # noqa: E402
-from dvsa_sim.rosutil import make_executor, to_ns  # noqa: E402
+from dvsa_common.rosutil import make_executor, to_ns  # noqa: E402
 
 from _common import bare_loop_gaps, gaps_ms, print_rows, start_bare_loop, write_json  # noqa: E402
 

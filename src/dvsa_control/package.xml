@@ -6,6 +6,7 @@
   <description>Tracking control of the DVSA: cubic trajectories, the gain-scheduled LQR type-one servo (paper eqs. 16-23) and computed-torque control (eqs. 24-28), pure design code and one controller node.</description>
   <maintainer email="dvsa@example.com">dvsa developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>dvsa_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>

@@ -6,6 +6,7 @@
   <description>Identification of the DVSA's inertias and dampings from clamped ringdowns (paper Section 3): the pure log-decrement and sine-fit estimators, the experiment plan and report, and the identifier node.</description>
   <maintainer email="dvsa@example.com">dvsa developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>dvsa_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

@@ -6,6 +6,7 @@
   <description>Emulated discrete variable stiffness actuator: the model (paper eqs. 1-8), the plant node and the clutch manager.</description>
   <maintainer email="dvsa@example.com">dvsa developers</maintainer>
   <license>Apache-2.0</license>
+  <exec_depend>dvsa_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

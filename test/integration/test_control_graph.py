@@ -23,12 +23,12 @@ from dvsa_control.controller import make_controller
 from dvsa_control.controller_node import ControllerNode
 from dvsa_control.simulate import simulate
 from dvsa_control.trajectory import PAPER_ANGLE, paper_reference
-from dvsa_sim import names, qos
+from dvsa_common import names, qos
 from dvsa_sim.clutch import ClutchPlan
 from dvsa_sim.clutch_manager_node import ClutchManagerNode
 from dvsa_sim.model import ActuatorParams
 from dvsa_sim.plant_node import PlantNode
-from dvsa_sim.rosutil import from_ns, make_executor, to_ns
+from dvsa_common.rosutil import from_ns, make_executor, to_ns
 
 WAIT = 60.0          # wall seconds for a whole run: lockstep does ~3.5 k steps in well under 5 s here
 T0_NS = 500_000_000  # reference start on the graph clock [ns]

@@ -20,13 +20,13 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from dvsa_sim import names, qos
+from dvsa_common import names, qos
 from dvsa_sim.actuator import Actuator
 from dvsa_sim.clutch import MAX_SCHEDULE_ENTRIES
 from dvsa_sim.clutch_manager_node import ClutchManagerNode
 from dvsa_sim.model import JOINTS, ActuatorParams
 from dvsa_sim.plant_node import PlantNode
-from dvsa_sim.rosutil import from_ns, make_executor, to_ns
+from dvsa_common.rosutil import from_ns, make_executor, to_ns
 
 WAIT = 20.0  # wall seconds per bounded wait
 DT_NS = 1_000_000

@@ -19,11 +19,13 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from dvsa_ident.identifier_node import IdentifierNode
-from dvsa_sim import names, qos
+from dvsa_common import names, qos
 from dvsa_sim.clutch_manager_node import ClutchManagerNode
-from dvsa_sim.config import default_parameter_file, node_parameters
-from dvsa_sim.plant_node import PlantNode, declare_physics
-from dvsa_sim.rosutil import make_executor
+from dvsa_common.config import default_parameter_file, node_parameters
+from dvsa_sim.plant_node import PlantNode
+from dvsa_sim.model import ActuatorParams
+from dvsa_common.rosutil import declare_dataclass
+from dvsa_common.rosutil import make_executor
 
 WALL = 120.0  # wall seconds a whole run may take on a loaded 2-core host (it takes ~5-10 s)
 # Configured truth, deliberately not config/dvsa.yaml's values, so that loading the written file
@@ -124,7 +126,7 @@ def test_identifier_recovers_the_configured_parameters_over_ros(graph, tmp_path)
         node = Node(controller, namespace=names.NAMESPACE, context=graph.context, cli_args=[
             "--ros-args", "--params-file", str(default_parameter_file()), "--params-file", str(output)])
         try:
-            loaded = declare_physics(node)
+            loaded = declare_dataclass(node, ActuatorParams)
         finally:
             node.destroy_node()
         for key, value in TRUTH.items():

@@ -20,7 +20,7 @@ from conftest import DOMAIN_ID
 from test_dvsa_cli import check_smoke_run, leftover_processes, only_run
 
 from dvsa_bringup.graph import NETWORK_TRANSPORTS
-from dvsa_sim.config import default_parameter_file
+from dvsa_common.config import default_parameter_file
 
 NS_A, NS_B = f"dvsa-a-{os.getpid()}", f"dvsa-b-{os.getpid()}"
 # Interface names live inside their namespace only, so fixed names cannot clash with the host's.

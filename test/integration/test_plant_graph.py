@@ -13,10 +13,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from dvsa_sim import names, qos
+from dvsa_common import names, qos
 from dvsa_sim.clutch_manager_node import ClutchManagerNode
 from dvsa_sim.plant_node import PlantNode
-from dvsa_sim.rosutil import make_executor, to_ns
+from dvsa_common.rosutil import make_executor, to_ns
 
 WAIT = 20.0  # wall seconds: generous for a loaded 2-core host, never unbounded
 
@@ -230,7 +230,7 @@ def test_clamp_and_reset_give_a_ringdown_on_the_released_joint(graph):
 def test_two_controllers_at_once_are_reported_and_the_newest_stamp_wins(graph, ros_context):
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from dvsa_sim.diagnostics import WARN, values_of
+    from dvsa_common.diagnostics import WARN, values_of
 
     plant, probe, ex = graph("realtime", manager=False)
     statuses: list = []

@@ -16,9 +16,9 @@ from dvsa_interfaces.srv import SetStiffness
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from dvsa_sim import names, qos
-from dvsa_sim.config import default_parameter_file
-from dvsa_sim.rosutil import make_executor
+from dvsa_common import names, qos
+from dvsa_common.config import default_parameter_file
+from dvsa_common.rosutil import make_executor
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent

@@ -37,7 +37,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 from dvsa_bringup import bag  # noqa: E402
 from dvsa_bringup.recorder_node import RecorderNode  # noqa: E402
-from dvsa_sim import qos  # noqa: E402
+from dvsa_common import qos  # noqa: E402
 
 RATE = 1000.0          # joint states per second, as the plant publishes them
 DT_NS = 1_000_000      # their stamps: k * 1 ms

@@ -1,7 +1,9 @@
 import numpy as np
 import pytest
 
-from dvsa_sim.diagnostics import WARN, LatencyHistogram, status, values_of
+from dvsa_common.diagnostics import WARN, status, values_of
+
+from dvsa_sim.latency import LatencyHistogram
 
 
 def test_histogram_percentiles_match_numpy_to_one_bin():

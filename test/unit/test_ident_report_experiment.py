@@ -15,7 +15,7 @@ from dvsa_ident.errors import OutputError, PlanError
 from dvsa_ident.experiment import (MAX_INITIAL_CONDITION, NO_SPRING, Aggregate, Experiment, aggregate,
                                    check_experiment, failed, identify, parameter_yaml, plan_experiments,
                                    relative_error, write_parameter_file, yaml_float)
-from dvsa_sim.config import node_parameters
+from dvsa_common.config import node_parameters
 
 N, K0 = 4.0, 7.16
 TRUTH = {"motor": (0.005, 0.05), "load": (0.02, 0.1)}

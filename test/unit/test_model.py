@@ -6,7 +6,8 @@ import pytest
 
 from dvsa_sim import model
 from dvsa_sim.actuator import Actuator
-from dvsa_sim.config import default_parameter_file, load_actuator_params
+from dvsa_common.config import default_parameter_file
+from dvsa_sim.config import load_actuator_params
 from dvsa_sim.errors import InvalidBitsError, InvalidCommandError, InvalidStateError, UnknownJointError
 from dvsa_sim.model import ActuatorParams
 

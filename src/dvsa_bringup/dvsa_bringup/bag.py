@@ -21,7 +21,7 @@ from typing import Any, Iterable, Iterator
 
 import numpy as np
 
-from dvsa_sim import names
+from dvsa_common import names
 
 from .errors import BagReadError, MessageDefinitionError, NotABagError
 

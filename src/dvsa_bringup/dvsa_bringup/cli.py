@@ -9,8 +9,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Sequence
 
-from dvsa_sim import names
-from dvsa_sim.rosutil import keep_dds_local
+from dvsa_common import names
+from dvsa_common.rosutil import keep_dds_local
 
 from .graph import NodeDied, NodeLost, NodeStartError
 from .scenarios import CONTROLLERS, MODES, ScenarioError

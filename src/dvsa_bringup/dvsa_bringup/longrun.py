@@ -15,8 +15,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from dvsa_interfaces.srv import SetStiffness
 
-from dvsa_sim import names
-from dvsa_sim.config import default_parameter_file
+from dvsa_common import names
+from dvsa_common.config import default_parameter_file
 
 from .bag import read_run
 from .graph import Graph

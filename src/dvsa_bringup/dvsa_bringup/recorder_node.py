@@ -38,8 +38,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from dvsa_sim import names, qos
-from dvsa_sim.rosutil import declare, run_node
+from dvsa_common import names, qos
+from dvsa_common.rosutil import declare, run_node
 
 from .bag import TypeLibrary
 from .errors import OutputExistsError, UnsafeNameError

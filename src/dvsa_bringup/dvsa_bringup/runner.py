@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Collection, Sequence
 
-from dvsa_sim import names
-from dvsa_sim.config import default_parameter_file
+from dvsa_common import names
+from dvsa_common.config import default_parameter_file
 
 from .graph import Graph, NodeStartError
 from .scenarios import Scenario

@@ -9,7 +9,7 @@ from typing import Any
 import yaml
 
 from dvsa_sim.clutch import validate_schedule
-from dvsa_sim.config import config_dir
+from dvsa_common.config import config_dir
 from dvsa_sim.errors import DvsaInputError
 from dvsa_sim.model import JOINTS, check_bits
 

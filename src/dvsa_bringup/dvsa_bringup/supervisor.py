@@ -15,9 +15,9 @@ from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from dvsa_sim import names, qos
+from dvsa_common import names, qos
 from dvsa_sim.model import JOINTS
-from dvsa_sim.rosutil import from_ns, make_executor, to_ns
+from dvsa_common.rosutil import from_ns, make_executor, to_ns
 
 from .graph import Graph, NodeLost, NodeStartError, wait_for
 from .scenarios import Scenario

@@ -13,13 +13,12 @@ from typing import Any, Sequence
 import numpy as np
 from dvsa_interfaces.msg import ActuatorState, ClutchState
 from diagnostic_msgs.msg import DiagnosticArray
-from dvsa_sim import diagnostics, names, qos
+from dvsa_common import diagnostics, names, qos
 from dvsa_sim.clutch import ClutchPlan, plan_from_stamps
 from dvsa_sim.commands import order_by_joint
 from dvsa_sim.errors import DvsaInputError
-from dvsa_sim.model import JOINTS
-from dvsa_sim.plant_node import declare_physics
-from dvsa_sim.rosutil import declare, run_node, to_ns
+from dvsa_sim.model import JOINTS, ActuatorParams
+from dvsa_common.rosutil import declare, declare_dataclass, declare_numbers, run_node, to_ns
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -35,16 +34,6 @@ from .trajectory import CubicTrajectory
 NODE_NAMES = {"lqr": names.LQR_CONTROLLER, "ctc": names.CTC_CONTROLLER}
 
 
-def declare_numbers(node: Node, name: str, default: Sequence[float], description: str) -> np.ndarray:
-    """Declare a read-only parameter that may be a number or a list of numbers; return it as floats."""
-    desc = ParameterDescriptor(description=description, read_only=True, dynamic_typing=True)
-    value = node.declare_parameter(name, list(default), desc).value
-    try:
-        return np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ValueError(f"parameter {name!r} must be a number or a list of numbers, got {value!r}") from None
-
-
 class ControllerNode(Node):
     """The tracking controller node; ``kind`` is ``lqr`` or ``ctc``."""
 
@@ -54,7 +43,7 @@ class ControllerNode(Node):
         kwargs.setdefault("namespace", names.NAMESPACE)
         super().__init__(NODE_NAMES[kind], **kwargs)
         self.kind = kind
-        params = declare_physics(self)
+        params = declare_dataclass(self, ActuatorParams)
         self.dt = declare(self, "dt", 0.001, "controller period = plant step [s] (the LQR is designed for it)",
                           minimum=1e-5, maximum=0.1)
         self.min_subscribers = declare(

@@ -28,10 +28,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from dvsa_sim import names, qos
-from dvsa_sim.model import JOINTS
-from dvsa_sim.plant_node import declare_physics
-from dvsa_sim.rosutil import declare, from_ns, run_node, to_ns
+from dvsa_common import names, qos
+from dvsa_sim.model import JOINTS, ActuatorParams
+from dvsa_common.rosutil import declare, declare_dataclass, from_ns, run_node, to_ns
 
 from .errors import ExperimentError, OutputError, PlanError
 from .experiment import (DEFAULT_BITS, METHODS, PARAMETERS, SIDES, SYMBOLS, Experiment, Outcome,
@@ -61,7 +60,7 @@ class IdentifierNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("namespace", names.NAMESPACE)
         super().__init__(names.IDENTIFIER, **kwargs)
-        self.params = declare_physics(self)
+        self.params = declare_dataclass(self, ActuatorParams)
         self.autostart = declare(self, "autostart", True, "run the identification once the plant is seen")
         self.output = declare(self, "output", "identified_params.yaml",
                               "path of the ROS parameter file written with the identified parameters")

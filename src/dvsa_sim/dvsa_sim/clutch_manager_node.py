@@ -13,11 +13,11 @@ from dvsa_interfaces.msg import ActuatorState, ClutchState
 from dvsa_interfaces.srv import ScheduleStiffness, SetStiffness
 from rclpy.node import Node
 
-from . import names, qos
+from dvsa_common import names, qos
 from .clutch import ClutchPlan, validate_schedule
 from .errors import DvsaInputError
 from .model import check_bits, engaged, k_eq
-from .rosutil import declare, from_ns, run_node
+from dvsa_common.rosutil import declare, from_ns, run_node
 
 
 class ClutchManagerNode(Node):

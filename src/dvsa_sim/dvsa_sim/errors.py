@@ -1,4 +1,5 @@
 """Named exceptions of the actuator emulator: each message says what was wrong."""
+from dvsa_common.errors import ConfigError  # noqa: F401  (the shared one: model and nodes raise the same class)
 
 
 class DvsaInputError(ValueError):
@@ -24,6 +25,3 @@ class InvalidCommandError(DvsaInputError):
 class InvalidScheduleError(DvsaInputError):
     """A stiffness schedule that is empty, unsorted, mismatched or in the past."""
 
-
-class ConfigError(ValueError):
-    """A parameter file or parameter value that cannot be used."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Sequence
 
 import numpy as np
@@ -22,6 +22,11 @@ N_SPRINGS = 3
 MAX_BITS = 2**N_SPRINGS - 1
 JOINTS = ("motor", "load")
 CLAMP_CHOICES = ("motor", "load", "none")
+
+
+def _param(default: float, description: str, minimum: float | None = None, maximum: float | None = None):
+    """A dataclass field that also describes itself as a node parameter (description, range)."""
+    return field(default=default, metadata={"description": description, "minimum": minimum, "maximum": maximum})
 
 
 @dataclass(frozen=True)
@@ -38,14 +43,16 @@ class ActuatorParams:
     backlash : half-width of the springs' dead zone [rad]; 0 makes the plant linear.
     """
 
-    gear_ratio: float = 4.0
-    k0: float = 7.16
-    motor_inertia: float = 0.005
-    load_inertia: float = 0.02
-    motor_damping: float = 0.05
-    load_damping: float = 0.1
-    torque_limit: float = 35.0
-    backlash: float = 0.0
+    # The metadata describe each field as a ROS parameter (dvsa_common.rosutil.declare_dataclass):
+    # the plant (truth) and the controllers (nominal model) declare them from here.
+    gear_ratio: float = _param(4.0, "N, gear ratio between springs and shafts [-]", 0.0)
+    k0: float = _param(7.16, "stiffness of the smallest spring K0 [N*m/rad]", 0.0)
+    motor_inertia: float = _param(0.005, "I_m [kg*m^2]", 0.0)
+    load_inertia: float = _param(0.02, "I_L [kg*m^2]", 0.0)
+    motor_damping: float = _param(0.05, "B_m [N*m*s/rad]", 0.0)
+    load_damping: float = _param(0.1, "B_L [N*m*s/rad]", 0.0)
+    torque_limit: float = _param(35.0, "saturation of T_in and T_ext [N*m]", 0.0)
+    backlash: float = _param(0.0, "dead-zone half-width of every spring [rad] (0: linear, exact stepping)", 0.0)
 
     def __post_init__(self) -> None:
         for f in fields(self):

@@ -20,32 +20,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from . import diagnostics, names, qos
+from dvsa_common import diagnostics, names, qos
 from .actuator import Actuator
 from .clutch import ClutchPlan, plan_from_stamps
 from .commands import order_by_joint
-from .config import actuator_params
 from .deadline import DeadlineScheduler
+from .latency import LatencyHistogram
 from .errors import DvsaInputError
 from .model import JOINTS, ActuatorParams
-from .rosutil import declare, from_ns, run_node, to_ns
-
-PHYSICS = {
-    "gear_ratio": "N, gear ratio between springs and shafts [-]",
-    "k0": "stiffness of the smallest spring K0 [N*m/rad]",
-    "motor_inertia": "I_m [kg*m^2]", "load_inertia": "I_L [kg*m^2]",
-    "motor_damping": "B_m [N*m*s/rad]", "load_damping": "B_L [N*m*s/rad]",
-    "torque_limit": "saturation of T_in and T_ext [N*m]",
-    "backlash": "dead-zone half-width of every spring [rad] (0: linear, exact stepping)",
-}
-
-
-def declare_physics(node: Node) -> ActuatorParams:
-    """Declare the model parameters (shared by plant and controllers) and build ActuatorParams."""
-    defaults = ActuatorParams()
-    values = {k: declare(node, k, float(getattr(defaults, k)), d, minimum=0.0) for k, d in PHYSICS.items()}
-    return actuator_params(values)
-
+from dvsa_common.rosutil import declare, declare_dataclass, from_ns, run_node, to_ns
 
 class PlantNode(Node):
     # lockstep: a state nobody answered is published again after this long [wall s], so a
@@ -57,7 +40,7 @@ class PlantNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("namespace", names.NAMESPACE)
         super().__init__(names.PLANT, **kwargs)
-        params = declare_physics(self)
+        params = declare_dataclass(self, ActuatorParams)
         self.mode = declare(self, "mode", "realtime", "realtime: 1 kHz wall clock; lockstep: step per command, publish /clock",
                             choices=("realtime", "lockstep"))
         dt = declare(self, "dt", 0.001, "step [s]", minimum=1e-5, maximum=0.1)
@@ -91,8 +74,8 @@ class PlantNode(Node):
         self._timed_out = False
         self.published = 0
         self.commands = 0
-        self.latency = diagnostics.LatencyHistogram()  # since start
-        self._latency_window = diagnostics.LatencyHistogram()  # since the last status
+        self.latency = LatencyHistogram()  # since start
+        self._latency_window = LatencyHistogram()  # since the last status
         self._ring_stamp = np.full(self._RING, -1, dtype=np.int64)
         self._ring_time = np.zeros(self._RING)
         self._command_publishers = 0
@@ -315,7 +298,7 @@ class PlantNode(Node):
             "window_latency_p99_ms": self._latency_window.percentile(99) * 1e3,
             "window_commands": self._latency_window.total,
         }
-        self._latency_window = diagnostics.LatencyHistogram()
+        self._latency_window = LatencyHistogram()
         level = diagnostics.WARN if problems else diagnostics.OK
         return diagnostics.status(f"{names.NAMESPACE}/{names.PLANT}", level, "; ".join(problems) or "stepping", values)
 

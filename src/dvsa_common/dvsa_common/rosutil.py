@@ -1,12 +1,13 @@
 """Small rclpy helpers shared by every node: parameters, stamps, environment and spinning."""
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence, TypeVar
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -15,6 +16,9 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+if TYPE_CHECKING:
+    import numpy as np
 
 NS_PER_S = 1_000_000_000
 
@@ -57,6 +61,35 @@ def declare(node: Node, name: str, default: Any, description: str, *,
         if minimum is not None and value < minimum or maximum is not None and value > maximum:
             raise ValueError(f"parameter {name!r} must be in [{minimum}, {maximum}], got {value!r}")
     return value
+
+
+def declare_numbers(node: Node, name: str, default: Sequence[float], description: str) -> "np.ndarray":
+    """Declare a read-only parameter that may be a number or a list of numbers; return it as floats."""
+    import numpy as np
+
+    desc = ParameterDescriptor(description=description, read_only=True, dynamic_typing=True)
+    value = node.declare_parameter(name, list(default), desc).value
+    try:
+        return np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValueError(f"parameter {name!r} must be a number or a list of numbers, got {value!r}") from None
+
+
+T = TypeVar("T")
+
+
+def declare_dataclass(node: Node, cls: type[T]) -> T:
+    """Declare one parameter per field of the dataclass ``cls`` and build it from their values.
+
+    Each field's ``metadata`` gives its ``description`` and optional ``minimum``/``maximum`` (see
+    ``dvsa_sim.model.ActuatorParams``), so the schema has one source; ``cls`` validates the whole.
+    """
+    values = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        meta = f.metadata
+        values[f.name] = declare(node, f.name, f.default, meta.get("description", f.name),
+                                 minimum=meta.get("minimum"), maximum=meta.get("maximum"))
+    return cls(**values)
 
 
 def make_executor(context: rclpy.context.Context | None = None) -> rclpy.executors.Executor:

@@ -1,0 +1,63 @@
+"""Reading the ROS parameter YAML files outside ROS (tests, benchmarks, the orchestrator).
+
+Nodes get the same values from rcl (``--params-file``); this module applies the same matching
+for the patterns the project uses: ``/**``, ``/**/<node>``, ``<node>`` and ``/<ns>/<node>``.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .errors import ConfigError
+from .names import NAMESPACE
+
+
+def config_dir() -> Path:
+    """The project's ``config/`` folder: ``$DVSA_CONFIG_DIR``, else the source tree's."""
+    env = os.environ.get("DVSA_CONFIG_DIR")
+    if env:
+        return Path(env)
+    for parent in Path(__file__).resolve().parents:
+        if (parent / "config" / "dvsa.yaml").is_file():
+            return parent / "config"
+    raise ConfigError("cannot find config/dvsa.yaml: set DVSA_CONFIG_DIR to the project's config folder")
+
+
+def default_parameter_file() -> Path:
+    return config_dir() / "dvsa.yaml"
+
+
+def read_yaml(path: str | os.PathLike[str]) -> Any:
+    """``yaml.safe_load`` of ``path`` with errors that name the file and the line."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"cannot read {path}: {exc.strerror}") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
+
+
+def node_parameters(path: str | os.PathLike[str], node: str, namespace: str = NAMESPACE) -> dict[str, Any]:
+    """The parameters a node named ``node`` in ``namespace`` gets from a ROS parameter file."""
+    data = read_yaml(path)
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path}: expected a mapping of node names to 'ros__parameters'")
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    patterns = ["/**", f"/**/{node}", node, f"{ns}/{node}", f"{ns}/{node}".lstrip("/")]
+    merged: dict[str, Any] = {}
+    for key in patterns:
+        section = data.get(key)
+        if section is None:
+            continue
+        if not isinstance(section, Mapping) or not isinstance(section.get("ros__parameters"), Mapping):
+            raise ConfigError(f"{path}: section {key!r} must hold a 'ros__parameters' mapping")
+        merged.update(section["ros__parameters"])
+    return merged
