@@ -150,7 +150,7 @@ def test_graph_tracks_the_paper_cubic_like_the_no_ros_simulation(graph, kind, sc
     assert np.all(rms(err_graph) <= 1.05 * rms(baseline.error)), (rms(err_graph), rms(baseline.error))
     # Lockstep is deterministic and uses the same arithmetic: in practice the traces agree to rounding.
     assert np.max(np.abs(q - baseline.q)) < 1e-9
-    assert plant.stale == 0 and plant.rejected == 0
+    assert plant.plant.stale == 0 and plant.rejected == 0
 
 
 @pytest.mark.parametrize("first, second", [("lqr", "ctc"), ("ctc", "lqr")])

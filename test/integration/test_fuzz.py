@@ -43,7 +43,7 @@ class Rig:
         self.ex, self.manager = make_executor(context), None
         self.controller = ControllerNode("lqr", context=context) if controller else None
         self.plant = None if controller else PlantNode(context=context, parameter_overrides=over(mode="lockstep", initial_bits=BITS))
-        self._initial_plan = self.plant and self.plant.plan
+        self._initial_plan = self.plant and self.plant.plant.plan
         if manager and not controller:
             self.manager = ClutchManagerNode(context=context, parameter_overrides=over(
                 use_sim_time=True, initial_bits=BITS, learn_timeout=0.5))
@@ -85,8 +85,8 @@ class Rig:
         conds = {"out": lambda: self.out.get_subscription_count() >= 1, "sub": lambda: self.sub.get_publisher_count() >= 1,
                  "srv": lambda: all(c.service_is_ready() for c in self.clients.values()),
                  # the plant announces the state it waits on again until we have heard it
-                 "state": lambda: not heard or self.plant is None or self.plant._stamp_ns in self.states,
-                 "mgr": lambda: self.manager is None or (self.manager.plan is not None and self.plant.plan is not self._initial_plan)}
+                 "state": lambda: not heard or self.plant is None or self.plant.plant.stamp_ns in self.states,
+                 "mgr": lambda: self.manager is None or (self.manager.plan is not None and self.plant.plant.plan is not self._initial_plan)}
         assert spin_until(self.ex, lambda: all(c() for c in conds.values()), WAIT), {k: c() for k, c in conds.items()}
 
     def close(self) -> None:
@@ -154,12 +154,12 @@ def bad_reset(rng: np.random.Generator, i: int) -> tuple[list[float], list[float
 
 def plant_items(rng: np.random.Generator) -> list[Item]:
     rejected = lambda r: r.plant.rejected  # noqa: E731
-    now = lambda r: r.plant._stamp_ns  # noqa: E731  the stamp waited for: a bad command that slipped through would step
+    now = lambda r: r.plant.plant.stamp_ns  # noqa: E731  the stamp waited for: a bad command that slipped through would step
     items = [counted("torque_command", rejected, lambda r, a=bad_torque(rng, i): r.send(now(r), a[1], effort=a[0]))
              for i in range(80)]
     for _ in range(20):  # valid torques stamped for another step: stale, ignored (documented, counted in plant.stale)
         off = int(rng.integers(1, 10**12)) * int(rng.choice([1, -1]))
-        items.append(counted("torque_command (stale)", lambda r: r.plant.stale,
+        items.append(counted("torque_command (stale)", lambda r: r.plant.plant.stale,
                              lambda r, o=off: r.send(now(r) + o if now(r) + o > 0 else now(r) - o, effort=TORQUE)))
     far = [from_ns(10**10), from_ns(2 * 10**10)]
     for i in range(30):
@@ -289,12 +289,12 @@ def test_malformed_plant_and_clutch_inputs_are_refused_and_the_lockstep_run_is_b
     drive = lambda rig, steps, fuzz={}: drive_plant(rig, steps, TORQUE, fuzz)  # noqa: E731, B006
     clean, fuzzed, tried = clean_then_fuzzed(rigs, capfd, drive, plant_items(rng), rng)
     p, a, a0 = fuzzed.plant, fuzzed.plant.actuator, clean.plant.actuator
-    assert sum(tried.values()) >= 200 and (clean.plant.rejected, clean.plant.stale) == (0, 0)
+    assert sum(tried.values()) >= 200 and (clean.plant.rejected, clean.plant.plant.stale) == (0, 0)
     assert p.rejected == tried["torque_command"] + tried["clutch_state"]  # each counted, once
-    assert p.stale == tried["torque_command (stale)"]
+    assert p.plant.stale == tried["torque_command (stale)"]
     assert fuzzed.states == clean.states  # every published state, by stamp, exactly
     assert (a.snapshot(), a.q.tobytes(), a.phi.tobytes()) == (a0.snapshot(), a0.q.tobytes(), a0.phi.tobytes())
-    assert p.plan.bits == a.bits == fuzzed.manager.plan.bits == BITS and not p.plan.schedule
+    assert p.plant.plan.bits == a.bits == fuzzed.manager.plan.bits == BITS and not p.plant.plan.schedule
     assert fuzzed.call(SetStiffness, bits=BITS).success and fuzzed.call(Clamp, joint="none").success  # all alive
 
 
@@ -339,7 +339,7 @@ def test_a_flood_of_stale_commands_neither_stalls_the_plant_nor_grows_memory(rig
     rig.answer_until = stop * DT_NS
     assert spin_until(rig.ex, lambda: p.actuator.step_count == stop, WAIT)
     grown = rss_mb() - before
-    flooded = p.stale - (rig.answered - stop)  # a re-announced state is answered twice: the second answer is stale
+    flooded = p.plant.stale - (rig.answered - stop)  # a re-announced state is answered twice: the second answer is stale
     print(f"\nflood: {flooded} of 10000 stale commands seen, {stop} steps, VmRSS grew {grown:.1f} MB")
     model = Actuator(p.actuator.params, p.actuator.dt, bits=BITS)
     assert all(model.step(TORQUE).tolist() == TORQUE for _ in range(stop))

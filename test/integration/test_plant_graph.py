@@ -206,11 +206,11 @@ def test_bad_torque_commands_are_counted_and_ignored(graph, name, call):
 def test_bad_service_requests_are_refused_and_state_is_untouched(graph, srv, name, fields, reason):
     plant, probe, ex = graph("lockstep", answer=None)
     assert spin_until(ex, lambda: probe.states, WAIT)
-    before = (plant.actuator.q.copy(), plant.actuator.phi.copy(), plant.actuator.bits, plant.plan)
+    before = (plant.actuator.q.copy(), plant.actuator.phi.copy(), plant.actuator.bits, plant.plant.plan)
     reply = probe.call(ex, srv, name, **fields)
     assert not reply.success and reason in reply.message
     assert np.array_equal(plant.actuator.q, before[0]) and np.array_equal(plant.actuator.phi, before[1])
-    assert (plant.actuator.bits, plant.plan) == before[2:]
+    assert (plant.actuator.bits, plant.plant.plan) == before[2:]
 
 
 def test_clamp_and_reset_give_a_ringdown_on_the_released_joint(graph):

@@ -1,4 +1,4 @@
-"""``plant``: the emulated DVSA as a ROS node (a thin adapter around :class:`Actuator`).
+"""``plant``: the emulated DVSA as a ROS node (an adapter around the pure :class:`~dvsa_sim.plant.Plant`).
 
 realtime: a loop thread steps on absolute 1 ms deadlines and publishes every step.
 lockstep: the plant publishes ``/clock`` and a state, then steps only when the command answering
@@ -10,7 +10,6 @@ import threading
 import time
 from typing import Any
 
-import numpy as np
 from builtin_interfaces.msg import Time
 from dvsa_interfaces.msg import ActuatorState, ClutchState
 from dvsa_interfaces.srv import Clamp, ResetState
@@ -18,24 +17,23 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rosgraph_msgs.msg import Clock
+from dvsa_common import diagnostics, names, qos
+from dvsa_common.rosutil import declare, declare_dataclass, from_ns, run_node, to_ns
 from sensor_msgs.msg import JointState
 
-from dvsa_common import diagnostics, names, qos
-from .actuator import Actuator
-from .clutch import ClutchPlan, plan_from_stamps
+from .clutch import plan_from_stamps
 from .commands import order_by_joint
 from .deadline import DeadlineScheduler
-from .latency import LatencyHistogram
 from .errors import DvsaInputError
 from .model import JOINTS, ActuatorParams
-from dvsa_common.rosutil import declare, declare_dataclass, from_ns, run_node, to_ns
+from .plant import Event, Plant, Sensor
+
 
 class PlantNode(Node):
     # lockstep: a state nobody answered is published again after this long [wall s], so a
     # subscriber that matched after the first publish (discovery) still gets it.
     ANNOUNCE_PERIOD = 0.1
     DIAGNOSTICS_PERIOD = 1.0  # wall s
-    _RING = 4096  # publish times kept for the command-latency lookup (4 s at 1 kHz)
 
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("namespace", names.NAMESPACE)
@@ -45,39 +43,26 @@ class PlantNode(Node):
                             choices=("realtime", "lockstep"))
         dt = declare(self, "dt", 0.001, "step [s]", minimum=1e-5, maximum=0.1)
         bits = declare(self, "initial_bits", 0, "clutches engaged until clutch_state says otherwise", minimum=0, maximum=7)
-        self.command_timeout = declare(self, "command_timeout", 0.05, "older commands give zero torque [s, graph time]", minimum=0.0)
+        command_timeout = declare(self, "command_timeout", 0.05, "older commands give zero torque [s, graph time]", minimum=0.0)
         self.lockstep_timeout = declare(self, "lockstep_timeout", 1.0, "lockstep: wall seconds without a command before saying so", minimum=0.01)
         self.max_catch_up = declare(self, "max_catch_up", 200, "realtime: most late steps run back to back", minimum=1)
         substeps = declare(self, "backlash_substeps", 20, "RK4 sub-steps per step when backlash > 0", minimum=1)
-        self.encoder_counts = declare(self, "encoder_counts", 0, "measured angles quantized to 2*pi/counts (0: off)", minimum=0)
-        self.angle_noise = declare(self, "angle_noise", 0.0, "std of white noise on measured angles [rad]", minimum=0.0)
+        encoder_counts = declare(self, "encoder_counts", 0, "measured angles quantized to 2*pi/counts (0: off)", minimum=0)
+        angle_noise = declare(self, "angle_noise", 0.0, "std of white noise on measured angles [rad]", minimum=0.0)
         seed = declare(self, "noise_seed", 1, "seed of the measurement noise", minimum=0)
         self.min_subscribers = declare(
             self, "min_subscribers", 0, "lockstep: do not step until joint_states has this many matched "
             "subscribers (e.g. 2: controller and recorder), so a fast run loses nothing to discovery", minimum=0)
 
-        self.actuator = Actuator(params, dt, bits=bits, backlash_substeps=substeps)
-        self.plan = ClutchPlan(bits)
-        self._rng = np.random.default_rng(seed)
-        self._noise_step, self._noise = -1, np.zeros(2)
+        self.plant = Plant(params, dt, bits, command_timeout=command_timeout, lockstep=self.mode == "lockstep",
+                           sensor=Sensor(encoder_counts, angle_noise, seed), backlash_substeps=substeps)
+        self.actuator = self.plant.actuator
         self._lock = threading.RLock()
-        self._dt_ns = int(round(dt * 1e9))
-        self._stamp_ns = 0
-        self._command: np.ndarray | None = None
-        self._command_ns = 0
-        self.tripped = False
         self.rejected = 0
-        self.stale = 0
         self.lockstep_waits = 0
         self._last_publish = time.monotonic()
         self._waiting_since = self._last_publish
         self._timed_out = False
-        self.published = 0
-        self.commands = 0
-        self.latency = LatencyHistogram()  # since start
-        self._latency_window = LatencyHistogram()  # since the last status
-        self._ring_stamp = np.full(self._RING, -1, dtype=np.int64)
-        self._ring_time = np.zeros(self._RING)
         self._command_publishers = 0
 
         self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
@@ -101,7 +86,7 @@ class PlantNode(Node):
             f"I_m {params.motor_inertia:g}, I_L {params.load_inertia:g}, B_m {params.motor_damping:g}, "
             f"B_L {params.load_damping:g}, limit {params.torque_limit:g} N*m, backlash {params.backlash:g} rad")
         if self.mode == "realtime":
-            self._stamp_ns = self.get_clock().now().nanoseconds
+            self.plant.start(self.get_clock().now().nanoseconds)
             self._publish()
             self.scheduler = DeadlineScheduler(self.actuator.dt, time.monotonic(), self.max_catch_up)
             self._reported_skips = 0
@@ -114,43 +99,26 @@ class PlantNode(Node):
             self.create_timer(self.ANNOUNCE_PERIOD / 2, self._check_lockstep)
 
     # -- stepping ------------------------------------------------------------------------------
-    def _advance(self) -> None:
-        """One plant step with the held command (or zero), then the new state's bits and publish."""
-        torque = np.zeros(2)
-        if self._command is not None:
-            age = (self._stamp_ns - self._command_ns) * 1e-9
-            if age > self.command_timeout + 1e-12:
-                if not self.tripped:
-                    self.tripped = True
-                    self.get_logger().warning(
-                        f"watchdog: newest command is {age * 1e3:.1f} ms old (> command_timeout "
-                        f"{self.command_timeout * 1e3:g} ms): applying zero torque")
+    def _log(self, events: list[Event]) -> None:
+        for e in events:  # rclpy wants one severity per call site
+            if e.level == "warning":
+                self.get_logger().warning(e.message)
             else:
-                if self.tripped:
-                    self.tripped = False
-                    self.get_logger().info("watchdog: fresh command again, applying it")
-                torque = self._command
-        self.actuator.step(torque)
-        self._stamp_ns += self._dt_ns
-        self._apply_plan()
-        self._publish()
+                self.get_logger().info(e.message)
 
-    def _apply_plan(self) -> None:
-        bits = self.plan.bits_at(self._stamp_ns * 1e-9, tolerance=0.5 * self.actuator.dt)
-        if bits != self.actuator.bits:
-            old = self.actuator.bits
-            self.actuator.set_bits(bits)
-            self.get_logger().info(f"clutches {old} -> {bits} at t = {self._stamp_ns * 1e-9:.3f} s "
-                                   f"(step {self.actuator.step_count})")
+    def _advance(self) -> None:
+        """One plant step with the held command (or zero), then publish the new state."""
+        self._log(self.plant.step())
+        self._publish()
 
     def _publish(self, announce: bool = False) -> None:
         if not announce:
             self._waiting_since = time.monotonic()
             if self._timed_out:
                 self._timed_out = False
-                self.get_logger().info(f"lockstep: a command arrived, stepping again from t = {self._stamp_ns * 1e-9:.3f} s")
-        s = self.actuator.snapshot()
-        stamp = from_ns(self._stamp_ns, Time())
+                self.get_logger().info(f"lockstep: a command arrived, stepping again from t = {self.plant.stamp_ns * 1e-9:.3f} s")
+        s = self.plant.snapshot()
+        stamp = from_ns(self.plant.stamp_ns, Time())
         # Serializing for nobody costs a third of a lockstep step: skip topics without subscribers.
         if self._clock_pub is not None and self._clock_pub.get_subscription_count():
             self._clock_msg.clock = stamp
@@ -159,7 +127,7 @@ class PlantNode(Node):
         m.header.stamp = stamp
         m.bits, m.k_eq, m.deflection, m.spring_torque = s.bits, s.k_eq, s.deflection, s.spring_torque
         m.engage_deflection = list(s.engage_deflection)
-        m.motor_clamped, m.load_clamped, m.watchdog_tripped = s.motor_clamped, s.load_clamped, self.tripped
+        m.motor_clamped, m.load_clamped, m.watchdog_tripped = s.motor_clamped, s.load_clamped, self.plant.tripped
         m.step = s.step
         if self.scheduler is not None:
             m.late_steps, m.skipped_steps = self.scheduler.late_steps, self.scheduler.skipped_steps
@@ -168,30 +136,13 @@ class PlantNode(Node):
             self._state_pub.publish(m)
         j = self._joint_msg
         j.header.stamp = stamp
-        j.position = self._measure(s.position)
+        j.position = self.plant.measured_position(s)
         j.velocity = list(s.velocity)
         j.effort = list(s.effort)
         self._joint_pub.publish(j)
         self._last_publish = time.monotonic()
         if not announce:
-            self.published += 1
-            i = (self._stamp_ns // self._dt_ns) % self._RING
-            self._ring_stamp[i], self._ring_time[i] = self._stamp_ns, self._last_publish
-
-    def _measure(self, position: tuple[float, float]) -> list[float]:
-        """The angles as the sensors report them: quantized and noisy when configured."""
-        if not self.encoder_counts and not self.angle_noise:
-            return list(position)
-        x = np.asarray(position)
-        if self.encoder_counts:
-            res = 2 * np.pi / self.encoder_counts
-            x = np.round(x / res) * res
-        if self.angle_noise:
-            step = self.actuator.step_count
-            if step != self._noise_step:  # one draw per step: a re-sent state reuses it (reproducible runs)
-                self._noise_step, self._noise = step, self._rng.normal(0.0, self.angle_noise, 2)
-            x = x + self._noise
-        return x.tolist()
+            self.plant.published(self._last_publish)
 
     def _realtime_loop(self) -> None:
         while not self._stop.is_set():
@@ -210,8 +161,7 @@ class PlantNode(Node):
         before = self.scheduler.skipped_steps
         due = self.scheduler.due(time.monotonic())
         with self._lock:
-            if self.scheduler.skipped_steps != before:
-                self._stamp_ns += (self.scheduler.skipped_steps - before) * self._dt_ns
+            self.plant.skip(self.scheduler.skipped_steps - before)
             for _ in range(due):
                 self._advance()
         if self.scheduler.skipped_steps != self._reported_skips:
@@ -229,7 +179,7 @@ class PlantNode(Node):
                 self._timed_out = True
                 self.lockstep_waits += 1
                 self.get_logger().warning(
-                    f"lockstep: no command answering t = {self._stamp_ns * 1e-9:.3f} s for "
+                    f"lockstep: no command answering t = {self.plant.stamp_ns * 1e-9:.3f} s for "
                     f"{now - self._waiting_since:.1f} s; holding the state until a controller answers")
             self._publish(announce=True)
 
@@ -244,29 +194,13 @@ class PlantNode(Node):
         except DvsaInputError as exc:
             self._reject("torque_command", str(exc))
             return
-        stamp = to_ns(msg.header.stamp)
         with self._lock:
-            stamp = stamp or self._stamp_ns  # an unstamped command (e.g. typed by hand) means "now"
-            self._note_latency(stamp)
-            if self.mode == "lockstep":
-                if stamp != self._stamp_ns:
-                    self.stale += 1
-                    return
-                if self._joint_pub.get_subscription_count() < self.min_subscribers:
-                    return  # the waiting state is announced again until everyone is matched
-                self._command, self._command_ns = torque, stamp
-                self._advance()
-            elif stamp >= self._command_ns:
-                self._command, self._command_ns = torque, stamp
-
-    def _note_latency(self, stamp: int) -> None:
-        """Closed-loop latency: this command's arrival minus the publish of the state it answers."""
-        i = (stamp // self._dt_ns) % self._RING
-        if self._ring_stamp[i] == stamp:
-            self.commands += 1
-            latency = time.monotonic() - self._ring_time[i]
-            self.latency.add(latency)
-            self._latency_window.add(latency)
+            if self.plant.lockstep and self._joint_pub.get_subscription_count() < self.min_subscribers:
+                return  # the waiting state is announced again until everyone is matched
+            taken, events = self.plant.offer_command(torque, to_ns(msg.header.stamp), time.monotonic())
+            if self.plant.lockstep and taken:
+                self._log(events)
+                self._publish()
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
@@ -280,25 +214,26 @@ class PlantNode(Node):
         self._diagnostics_pub.publish(diagnostics.array(stamp, status))
 
     def _status(self, publishers: int) -> DiagnosticStatus:
+        lat = self.plant.latency
         late = self.scheduler.late_steps if self.scheduler else 0
         skipped = self.scheduler.skipped_steps if self.scheduler else 0
         problems = [text for flag, text in (
-            (self.tripped, "watchdog tripped: zero torque"), (self._timed_out, "lockstep: waiting for a command"),
+            (self.plant.tripped, "watchdog tripped: zero torque"), (self._timed_out, "lockstep: waiting for a command"),
             (skipped > 0, f"{skipped} steps skipped"), (publishers > 1, f"{publishers} command publishers")) if flag]
         values = {
-            "mode": self.mode, "step": self.actuator.step_count, "sim_time": self._stamp_ns * 1e-9,
-            "bits": self.actuator.bits, "states_published": self.published, "commands_answering": self.commands,
-            "commands_stale": self.stale, "commands_rejected": self.rejected, "late_steps": late,
+            "mode": self.mode, "step": self.actuator.step_count, "sim_time": self.plant.stamp_ns * 1e-9,
+            "bits": self.actuator.bits, "states_published": lat.published, "commands_answering": lat.commands,
+            "commands_stale": self.plant.stale, "commands_rejected": self.rejected, "late_steps": late,
             "skipped_steps": skipped, "behind_steps": self.scheduler.behind(time.monotonic()) if self.scheduler else 0,
-            "watchdog_tripped": self.tripped, "command_publishers": publishers,
-            "latency_p50_ms": self.latency.percentile(50) * 1e3, "latency_p99_ms": self.latency.percentile(99) * 1e3,
-            "latency_max_ms": self.latency.maximum * 1e3,
+            "watchdog_tripped": self.plant.tripped, "command_publishers": publishers,
+            "latency_p50_ms": lat.total.percentile(50) * 1e3, "latency_p99_ms": lat.total.percentile(99) * 1e3,
+            "latency_max_ms": lat.total.maximum * 1e3,
             # the same over the last period only (steady-state figures without start-up transients)
-            "window_latency_p50_ms": self._latency_window.percentile(50) * 1e3,
-            "window_latency_p99_ms": self._latency_window.percentile(99) * 1e3,
-            "window_commands": self._latency_window.total,
+            "window_latency_p50_ms": lat.window.percentile(50) * 1e3,
+            "window_latency_p99_ms": lat.window.percentile(99) * 1e3,
+            "window_commands": lat.window.total,
         }
-        self._latency_window = LatencyHistogram()
+        lat.new_window()
         level = diagnostics.WARN if problems else diagnostics.OK
         return diagnostics.status(f"{names.NAMESPACE}/{names.PLANT}", level, "; ".join(problems) or "stepping", values)
 
@@ -310,9 +245,9 @@ class PlantNode(Node):
             self._reject("clutch_state", str(exc))
             return
         with self._lock:
-            self.plan = plan
-            if self.mode == "lockstep" and plan.bits_at(self._stamp_ns * 1e-9, 0.5 * self.actuator.dt) != self.actuator.bits:
-                self._apply_plan()  # the waiting state takes the new bits before the next command
+            events = self.plant.set_plan(plan)
+            self._log(events)
+            if events:  # lockstep: the waiting state took the new bits before the next command
                 self._publish()
 
     def _on_clamp(self, request: Clamp.Request, response: Clamp.Response) -> Clamp.Response:
