@@ -213,6 +213,16 @@ def test_bad_service_requests_are_refused_and_state_is_untouched(graph, srv, nam
     assert (plant.actuator.bits, plant.plant.plan) == before[2:]
 
 
+def test_a_refused_set_stiffness_answers_the_bits_in_force(graph):
+    plant, probe, ex = graph("lockstep", answer=None, initial_bits=5)
+    assert spin_until(ex, lambda: probe.states, WAIT)
+    assert probe.call(ex, SetStiffness, names.SET_STIFFNESS, bits=5).success
+    reply = probe.call(ex, SetStiffness, names.SET_STIFFNESS, bits=9)
+    # A user reading the answer must see what is in force, not "bits 0, K_eq 0".
+    assert not reply.success and reply.bits == 5 and reply.k_eq == 5 * 7.16 and "bits stay 5" in reply.message
+    assert plant.actuator.bits == 5
+
+
 def test_clamp_and_reset_give_a_ringdown_on_the_released_joint(graph):
     plant, probe, ex = graph("lockstep", answer=None, manager=False, initial_bits=7)
     assert spin_until(ex, lambda: probe.states, WAIT)

@@ -78,18 +78,21 @@ def declare_numbers(node: Node, name: str, default: Sequence[float], description
 T = TypeVar("T")
 
 
-def declare_dataclass(node: Node, cls: type[T]) -> T:
-    """Declare one parameter per field of the dataclass ``cls`` and build it from their values.
+def declare_field(node: Node, cls: type, name: str) -> Any:
+    """Declare the dataclass field ``cls.name`` as a parameter, described by the field's ``metadata``.
 
-    Each field's ``metadata`` gives its ``description`` and optional ``minimum``/``maximum`` (see
-    ``dvsa_sim.model.ActuatorParams``), so the schema has one source; ``cls`` validates the whole.
+    The metadata give its ``description`` and optional ``minimum``/``maximum`` (see
+    ``dvsa_sim.model.ActuatorParams``), so a field's default, unit and range have one source.
     """
-    values = {}
-    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
-        meta = f.metadata
-        values[f.name] = declare(node, f.name, f.default, meta.get("description", f.name),
-                                 minimum=meta.get("minimum"), maximum=meta.get("maximum"))
-    return cls(**values)
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
+    meta = f.metadata
+    return declare(node, f.name, f.default, meta.get("description", f.name),
+                   minimum=meta.get("minimum"), maximum=meta.get("maximum"))
+
+
+def declare_dataclass(node: Node, cls: type[T]) -> T:
+    """Declare one parameter per field of the dataclass ``cls`` and build it (``cls`` validates the whole)."""
+    return cls(**{f.name: declare_field(node, cls, f.name) for f in dataclasses.fields(cls)})  # type: ignore[arg-type]
 
 
 def make_executor(context: rclpy.context.Context | None = None) -> rclpy.executors.Executor:

@@ -16,15 +16,15 @@ from rclpy.node import Node
 from dvsa_common import names, qos
 from .clutch import ClutchPlan, validate_schedule
 from .errors import DvsaInputError
-from .model import check_bits, engaged, k_eq
-from dvsa_common.rosutil import declare, from_ns, run_node
+from .model import ActuatorParams, check_bits, engaged, k_eq
+from dvsa_common.rosutil import declare, declare_field, from_ns, run_node
 
 
 class ClutchManagerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         kwargs.setdefault("namespace", names.NAMESPACE)
         super().__init__(names.CLUTCH_MANAGER, **kwargs)
-        self.k0 = declare(self, "k0", 7.16, "stiffness of the smallest spring K0 [N*m/rad]", minimum=0.0)
+        self.k0 = declare_field(self, ActuatorParams, "k0")
         self.initial_bits = declare(self, "initial_bits", 0, "bits to publish if no plant is on the graph after learn_timeout",
                                     minimum=0, maximum=7)
         self.learn_timeout = declare(self, "learn_timeout", 10.0, "seconds to wait for the plant's bits at start "
@@ -48,6 +48,9 @@ class ClutchManagerNode(Node):
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _bits_now(self) -> int:
+        return self.plan.bits_at(self._now()) if self.plan else self.initial_bits
 
     # -- learning the plant's bits ---------------------------------------------------------------
     def _learn(self, msg: ActuatorState) -> None:
@@ -81,7 +84,9 @@ class ClutchManagerNode(Node):
         try:
             bits = check_bits(int(request.bits))
         except DvsaInputError as exc:
-            response.success, response.message = False, str(exc)
+            # The answer carries the bits in force, which a refused request leaves as they are.
+            response.success, response.message = False, f"{exc}; bits stay {self._bits_now()}"
+            response.bits, response.k_eq = self._bits_now(), k_eq(self._bits_now(), self.k0)
             return response
         dropped = len(self.plan.schedule) if self.plan else 0
         self.plan = ClutchPlan(bits, self._now())
@@ -100,7 +105,7 @@ class ClutchManagerNode(Node):
         except DvsaInputError as exc:
             response.success, response.message = False, str(exc)
             return response
-        current = self.plan.bits_at(now) if self.plan else self.initial_bits
+        current = self._bits_now()
         self.plan = ClutchPlan(current, now, schedule)
         self._publish()
         response.success = True
