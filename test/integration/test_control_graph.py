@@ -97,7 +97,7 @@ class Graph:
             assert spin_until(self.executor, future.done, WAIT) and future.result().success, future.result()
         controllers = [n for n in self.nodes if isinstance(n, ControllerNode)]
         assert spin_until(self.executor, lambda: manager.plan is not None and all(
-            c.holder.trajectory is not None and c.plan is not None and len(c.plan.schedule) == len(schedule)
+            c.loop.holder.trajectory is not None and c.loop.plan is not None and len(c.loop.plan.schedule) == len(schedule)
             for c in controllers), WAIT)
         return self.add(PlantNode(context=self.context, parameter_overrides=[
             Parameter("mode", value="lockstep"), Parameter("initial_bits", value=bits),
@@ -180,8 +180,8 @@ def test_one_controller_drops_in_for_the_other_mid_run(graph, first, second):
 def test_a_bad_reference_is_refused_and_the_last_valid_one_kept(graph):
     node = graph.controller("ctc")
     graph.ref_pub.publish(paper_message(T0_NS))
-    assert spin_until(graph.executor, lambda: node.holder.trajectory is not None, WAIT)
-    kept = node.holder.trajectory
+    assert spin_until(graph.executor, lambda: node.loop.holder.trajectory is not None, WAIT)
+    kept = node.loop.holder.trajectory
     bad = [paper_message(0) for _ in range(4)]
     bad[0].points[1].positions = [float("nan"), 0.0]
     bad[1].joint_names = ["motor", "elbow"]
@@ -190,4 +190,4 @@ def test_a_bad_reference_is_refused_and_the_last_valid_one_kept(graph):
     for i, msg in enumerate(bad, 1):  # one at a time: the latched topic keeps only the newest
         graph.ref_pub.publish(msg)
         assert spin_until(graph.executor, lambda: node.refused_references == i, WAIT)
-    assert node.holder.trajectory is kept and node.holder.start == T0_NS * 1e-9
+    assert node.loop.holder.trajectory is kept and node.loop.holder.start == T0_NS * 1e-9

@@ -255,7 +255,7 @@ def drive_controller(rig: Rig, steps: int, fuzz: dict[int, list[Item]] = {}) -> 
     rig.clutch.publish(ClutchState(bits=BITS))
     rig.ref.publish(trajectory([0.0, 0.2], [[0.0, 0.0], [0.1, 0.05]]))  # stamp 0: starts at the first state
     rig.ready()
-    assert spin_until(rig.ex, lambda: c.plan is not None and c.holder.trajectory is not None, WAIT)
+    assert spin_until(rig.ex, lambda: c.loop.plan is not None and c.loop.holder.trajectory is not None, WAIT)
     act, tried = Actuator(ActuatorParams(), 1e-3, bits=BITS), Counter()  # the controller's default physics
     for k in range(steps):
         s = act.snapshot()
@@ -303,7 +303,7 @@ def test_malformed_references_are_refused_and_the_controller_output_is_unchanged
     clean, fuzzed, tried = clean_then_fuzzed(rigs, capfd, drive_controller, controller_items(rng), rng, controller=True)
     assert (clean.controller.refused_references, fuzzed.controller.refused_references) == (0, tried["reference"])
     assert fuzzed.controller.refused_clutch_states == tried["clutch_state (controller)"]
-    assert fuzzed.controller.plan.bits == BITS
+    assert fuzzed.controller.loop.plan.bits == BITS
     assert len(clean.states) == STEPS and fuzzed.states == clean.states  # every torque, exactly
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from dvsa_interfaces.msg import ActuatorState, ClutchState
 from diagnostic_msgs.msg import DiagnosticArray
 from dvsa_common import diagnostics, names, qos
-from dvsa_sim.clutch import ClutchPlan, plan_from_stamps
+from dvsa_sim.clutch import plan_from_stamps
 from dvsa_sim.commands import order_by_joint
 from dvsa_sim.errors import DvsaInputError
 from dvsa_sim.model import JOINTS, ActuatorParams
@@ -25,9 +25,10 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from .controller import KINDS, Clutch, ReferenceHolder
+from .controller import KINDS, Clutch
 from .ctc import DEFAULT_KD, DEFAULT_KP, ComputedTorque, check_gains
 from .errors import TrajectoryError
+from .loop import ControlLoop
 from .lqr import DEFAULT_Q, DEFAULT_R, LqrServo, weight_matrix
 from .trajectory import CubicTrajectory
 
@@ -69,15 +70,11 @@ class ControllerNode(Node):
                 declare_numbers(self, "kp", DEFAULT_KP, "CTC proportional gain [1/s^2]: scalar or [motor, load]"),
                 declare_numbers(self, "kd", DEFAULT_KD, "CTC derivative gain [1/s]: scalar or [motor, load]"))
             self.controller = ComputedTorque(params, kp, kd, self.dt, underactuated, warn)
-        self.holder = ReferenceHolder()
-        self.plan: ClutchPlan | None = None
-        self._plant_clutch: tuple[int, Clutch] | None = None  # (stamp ns, clutch) of the latest actuator_state
-        self.clutch: Clutch | None = None
+        self.loop = ControlLoop(self.controller, self.dt, self.ramp_time, self.require_reference)
         self.refused_references = 0
         self.refused_clutch_states = 0
         self.states = 0
         self.answered = 0
-        self._first_stamp_ns: int | None = None
         self._command = JointState(name=list(JOINTS))
         self._desired = JointState(name=list(JOINTS))
         self._command_pub = self.create_publisher(JointState, names.TORQUE_COMMAND, qos.STREAM)
@@ -112,15 +109,17 @@ class ControllerNode(Node):
 
     # -- inputs ----------------------------------------------------------------------------------
     def _on_actuator_state(self, msg: ActuatorState) -> None:
-        self._plant_clutch = (to_ns(msg.header.stamp), Clutch(int(msg.bits), np.array(msg.engage_deflection, dtype=float)))
+        self.loop.plant_clutch(to_ns(msg.header.stamp), Clutch(int(msg.bits), np.array(msg.engage_deflection, dtype=float)))
 
     def _on_clutch_state(self, msg: ClutchState) -> None:
         try:  # the plant refuses the same plans: one that reached the gain schedule could kill us
-            self.plan = plan_from_stamps(msg.bits, to_ns(msg.stamp), [to_ns(t) for t in msg.schedule_stamps],
+            plan = plan_from_stamps(msg.bits, to_ns(msg.stamp), [to_ns(t) for t in msg.schedule_stamps],
                                          list(msg.schedule_bits))
         except DvsaInputError as exc:
             self.refused_clutch_states += 1
             self.get_logger().warning(f"clutch_state refused, keeping the last valid plan: {exc}")
+            return
+        self.loop.set_plan(plan)
 
     def _on_reference(self, msg: JointTrajectory) -> None:
         try:
@@ -130,47 +129,22 @@ class ControllerNode(Node):
             self.get_logger().warning(f"reference refused, keeping the last valid one: {exc}")
             return
         start_ns = to_ns(msg.header.stamp)
-        self.holder.set(trajectory, start_ns * 1e-9 if start_ns else None)
+        self.loop.set_reference(trajectory, start_ns * 1e-9 if start_ns else None)
         self.get_logger().info(f"reference: {len(trajectory.times)} waypoints over {trajectory.duration:g} s, "
                                + (f"from t = {start_ns * 1e-9:.3f} s" if start_ns else "from the next joint state"))
 
-    def _clutch_at(self, stamp_ns: int, q: np.ndarray) -> Clutch | None:
-        """The plant's clutches at this stamp: its actuator_state if of this stamp, else the plan (eq. 3)."""
-        if self._plant_clutch is not None and self._plant_clutch[0] == stamp_ns:
-            self.clutch = self._plant_clutch[1]
-        elif self.plan is not None:
-            bits = self.plan.bits_at(stamp_ns * 1e-9, tolerance=0.5 * self.dt)
-            base = self.clutch or (self._plant_clutch[1] if self._plant_clutch else Clutch(self.plan.bits))
-            self.clutch = base if base.bits == bits else base.switched(bits, float(q[0] - q[2]))
-        elif self._plant_clutch is not None:
-            self.clutch = self._plant_clutch[1]
-        return self.clutch
-
     def _publish_diagnostics(self) -> None:
         values = {"kind": self.kind, "states_received": self.states, "commands_sent": self.answered,
-                  "references_refused": self.refused_references, "bits": self.clutch.bits if self.clutch else -1}
-        level = diagnostics.OK if self.clutch is not None else diagnostics.WARN
-        message = "tracking" if self.clutch is not None else "no actuator_state or clutch_state yet"
+                  "references_refused": self.refused_references, "bits": self.loop.clutch.bits if self.loop.clutch else -1}
+        level = diagnostics.OK if self.loop.clutch is not None else diagnostics.WARN
+        message = "tracking" if self.loop.clutch is not None else "no actuator_state or clutch_state yet"
         status = diagnostics.status(f"{names.NAMESPACE}/{NODE_NAMES[self.kind]}", level, message, values)
         self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), status))
-
-    def _ramp(self, stamp_ns: int) -> float:
-        """Torque scale in [0, 1]: 1 on a fresh run, a linear ramp after starting on a running plant."""
-        if self._first_stamp_ns is None:
-            self._first_stamp_ns = stamp_ns
-            if stamp_ns > 0 and self.ramp_time > 0:
-                self.get_logger().info(f"joined a running plant at t = {stamp_ns * 1e-9:.3f} s: integrator at "
-                                       f"zero, torque ramped up over {self.ramp_time:g} s")
-        if self._first_stamp_ns == 0 or self.ramp_time <= 0:
-            return 1.0
-        return min(1.0, ((stamp_ns - self._first_stamp_ns) * 1e-9 + self.dt) / self.ramp_time)
 
     def _on_joint_state(self, msg: JointState) -> None:
         self.states += 1
         if self._command_pub.get_subscription_count() < self.min_subscribers:
             return  # lockstep: the plant announces the waiting state again
-        if self.require_reference and self.holder.trajectory is None:
-            return
         try:
             pos = order_by_joint(msg.name, msg.position, "joint_states position")
             vel = order_by_joint(msg.name, msg.velocity, "joint_states velocity")
@@ -178,16 +152,17 @@ class ControllerNode(Node):
             self.get_logger().warning(f"joint state ignored: {exc}", throttle_duration_sec=1.0)
             return
         stamp_ns = to_ns(msg.header.stamp)
-        t = stamp_ns * 1e-9
-        q = np.array([pos[0], vel[0], pos[1], vel[1]])
-        ref = self.holder.sample(t, q)
-        clutch = self._clutch_at(stamp_ns, q)
-        if clutch is None:
+        joining = self.loop.first_stamp_ns is None
+        answer = self.loop.answer(stamp_ns, np.array([pos[0], vel[0], pos[1], vel[1]]))
+        if answer is None:
+            return
+        if self.loop.clutch is None:
             self.get_logger().warning("no actuator_state or clutch_state yet: commanding zero torque",
                                       throttle_duration_sec=1.0)
-            torque = np.zeros(2)
-        else:
-            torque = self.controller.update(t, q, ref, clutch) * self._ramp(stamp_ns)
+        elif joining and self.loop.joined_running_plant and self.ramp_time > 0:
+            self.get_logger().info(f"joined a running plant at t = {stamp_ns * 1e-9:.3f} s: integrator at "
+                                   f"zero, torque ramped up over {self.ramp_time:g} s")
+        torque, ref = answer.torque, answer.reference
         self._command.header.stamp = msg.header.stamp
         self._command.effort = torque.tolist()
         self._command_pub.publish(self._command)

@@ -1,0 +1,101 @@
+"""What the controller node does with each plant state, without ROS (pure).
+
+:class:`ControlLoop` holds everything between the messages and the control law: the reference in
+force, the clutch plan, the plant's clutches at each stamp (from its ``actuator_state``, else
+reconstructed from the plan with eq. 3), and the torque ramp of a controller that joins a running
+plant. The node converts messages and calls it; tests step it directly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from dvsa_sim.clutch import ClutchPlan
+
+from .controller import Clutch, Controller, ReferenceHolder
+from .trajectory import CubicTrajectory, Reference
+
+
+@dataclass(frozen=True)
+class Answer:
+    """The torques [T_in, T_ext] [N*m] answering one state, and the reference sampled for it."""
+
+    torque: np.ndarray
+    reference: Reference
+
+
+class ControlLoop:
+    """One controller answering plant states.
+
+    Parameters
+    ----------
+    controller : the control law.
+    dt : plant step [s].
+    ramp_time : a loop whose first state is not at t = 0 (joining a running plant) scales its
+        torque linearly from 0 to 1 over this long [s], so a restart gives no torque step.
+    require_reference : answer no state before a reference arrived.
+    """
+
+    def __init__(self, controller: Controller, dt: float, ramp_time: float = 0.05,
+                 require_reference: bool = False) -> None:
+        self.controller = controller
+        self.dt = float(dt)
+        self.ramp_time = float(ramp_time)
+        self.require_reference = require_reference
+        self.holder = ReferenceHolder()
+        self.plan: ClutchPlan | None = None
+        self.clutch: Clutch | None = None  # the clutches used for the latest answer
+        self._plant_clutch: tuple[int, Clutch] | None = None  # (stamp ns, clutch) of the latest actuator_state
+        self.first_stamp_ns: int | None = None
+
+    # -- inputs -------------------------------------------------------------------------------------
+    def set_reference(self, trajectory: CubicTrajectory, start: float | None) -> None:
+        """A new trajectory from ``start`` [s, graph clock] (None: from the next state)."""
+        self.holder.set(trajectory, start)
+
+    def set_plan(self, plan: ClutchPlan) -> None:
+        self.plan = plan
+
+    def plant_clutch(self, stamp_ns: int, clutch: Clutch) -> None:
+        """The plant's own clutches at ``stamp_ns`` (its actuator_state): they beat the plan."""
+        self._plant_clutch = (stamp_ns, clutch)
+
+    @property
+    def joined_running_plant(self) -> bool:
+        return bool(self.first_stamp_ns)
+
+    # -- the step -----------------------------------------------------------------------------------
+    def clutch_at(self, stamp_ns: int, q: np.ndarray) -> Clutch | None:
+        """The plant's clutches at this stamp: its actuator_state if of this stamp, else the plan (eq. 3)."""
+        if self._plant_clutch is not None and self._plant_clutch[0] == stamp_ns:
+            self.clutch = self._plant_clutch[1]
+        elif self.plan is not None:
+            bits = self.plan.bits_at(stamp_ns * 1e-9, tolerance=0.5 * self.dt)
+            base = self.clutch or (self._plant_clutch[1] if self._plant_clutch else Clutch(self.plan.bits))
+            self.clutch = base if base.bits == bits else base.switched(bits, float(q[0] - q[2]))
+        elif self._plant_clutch is not None:
+            self.clutch = self._plant_clutch[1]
+        return self.clutch
+
+    def ramp(self, stamp_ns: int) -> float:
+        """Torque scale in [0, 1]: 1 on a fresh run, a linear ramp after starting on a running plant."""
+        if self.first_stamp_ns is None:
+            self.first_stamp_ns = stamp_ns
+        if self.first_stamp_ns == 0 or self.ramp_time <= 0:
+            return 1.0
+        return min(1.0, ((stamp_ns - self.first_stamp_ns) * 1e-9 + self.dt) / self.ramp_time)
+
+    def answer(self, stamp_ns: int, q: np.ndarray) -> Answer | None:
+        """Answer the state ``q`` = [theta_m, theta_m', theta_L, theta_L'] of ``stamp_ns``.
+
+        None when no answer is due yet (``require_reference`` and no reference). Without any
+        clutch information the answer is zero torque (the caller says so).
+        """
+        if self.require_reference and self.holder.trajectory is None:
+            return None
+        t = stamp_ns * 1e-9
+        ref = self.holder.sample(t, q)
+        clutch = self.clutch_at(stamp_ns, q)
+        if clutch is None:
+            return Answer(np.zeros(2), ref)
+        return Answer(self.controller.update(t, q, ref, clutch) * self.ramp(stamp_ns), ref)
