@@ -15,7 +15,7 @@ from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from dvsa_common import names, qos
+from dvsa_common import names, qos, service
 from dvsa_sim.model import JOINTS
 from dvsa_common.rosutil import from_ns, make_executor, to_ns
 
@@ -148,22 +148,19 @@ class Supervisor:
 
     # -- services -------------------------------------------------------------------------------
     def call(self, srv_type: Any, name: str, timeout: float = 15.0, **fields: Any) -> Any:
-        # One client per service, kept: a fresh client's first response can be lost when the
-        # server's reply writer has not matched it yet (service_is_ready sees only the request side).
-        client = self._clients.get(name)
+        client = self._clients.get(name)  # one client per service, kept (dvsa_common.service)
         if client is None:
             client = self._clients[name] = self.node.create_client(srv_type, name)
-        self.wait(client.service_is_ready, timeout, f"service /dvsa/{name}")
-        future = client.call_async(srv_type.Request(**fields))
+
+        def wait(condition: Any, limit: float) -> bool:  # raises NodeStartError, naming the graph's state
+            self.wait(condition, limit, f"an answer from /dvsa/{name}" if condition != client.service_is_ready
+                      else f"service /dvsa/{name}")
+            return True
+
         try:
-            self.wait(future.done, timeout, f"an answer from /dvsa/{name}")
-        except NodeStartError:
-            client.remove_pending_request(future)
-            raise
-        reply = future.result()
-        if hasattr(reply, "success") and not reply.success:
-            raise NodeStartError(f"/dvsa/{name} refused: {reply.message}")
-        return reply
+            return service.call(client, srv_type.Request(**fields), timeout, wait)
+        except service.ServiceRefused as exc:
+            raise NodeStartError(f"/dvsa/{name} refused: {exc.reply.message}") from None
 
     def now(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9

@@ -25,6 +25,8 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
+from dvsa_sim import model
+from dvsa_sim.model import MAX_BITS, bits_label
 from numpy.typing import ArrayLike
 
 from .errors import IdentificationError, OutputError, PlanError
@@ -36,15 +38,9 @@ PARAMETERS = {"motor": ("motor_inertia", "motor_damping"), "load": ("load_inerti
 SYMBOLS = {"motor": ("I_m", "B_m"), "load": ("I_L", "B_L")}
 METHODS = ("log_decrement", "sine_fit")
 DEFAULT_BITS = (1, 2, 3, 4, 5, 6, 7)
-MAX_BITS = 7
 MAX_INITIAL_CONDITION = 0.3  # [rad] paper 5.1: "various values of ICs (less than 0.3 rad)"
 NO_SPRING = ("bits 0 engages no spring: no ringdown, I and B cannot be identified this way "
              "(K_eq = 0; use bits 1..7)")
-
-
-def bits_label(bits: int) -> str:
-    """The three stiffness bits as the paper writes them: 2^2 2^1 2^0, e.g. 5 -> '101'."""
-    return format(int(bits), "03b") if 0 <= int(bits) <= MAX_BITS else str(int(bits))
 
 
 # -- the plan ---------------------------------------------------------------------------------
@@ -237,7 +233,7 @@ class Outcome:
 
 def stiffness_of(bits: int, gear_ratio: float, k0: float) -> tuple[float, float]:
     """(K_eq, N*K_eq) [N*m/rad] of ``bits`` (eq. 6 and the stiffness of eq. 9)."""
-    k_eq = float(bits) * float(k0) if 0 <= bits <= MAX_BITS else math.nan
+    k_eq = model.k_eq(bits, k0) if 0 <= bits <= MAX_BITS else math.nan
     return k_eq, float(gear_ratio) * k_eq
 
 

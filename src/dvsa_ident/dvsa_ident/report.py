@@ -11,7 +11,9 @@ from __future__ import annotations
 import math
 from typing import Any, Iterable, Mapping, Sequence
 
-from .experiment import METHODS, SIDES, SYMBOLS, bits_label
+from dvsa_sim.model import bits_label
+
+from .experiment import METHODS, SIDES, SYMBOLS
 
 # The paper's own numbers (Tables 2 and 3, relative errors in %), to compare against: these are
 # data from the publication, not results of this project. Rows: (No., bits as printed, I %, B %).

@@ -86,6 +86,11 @@ def check_joint(joint: str, choices: Sequence[str] = JOINTS) -> str:
     return joint
 
 
+def bits_label(bits: int) -> str:
+    """The three stiffness bits as the paper writes them (2^2 2^1 2^0), e.g. 5 -> '101'; else the number."""
+    return format(int(bits), "03b") if 0 <= int(bits) <= MAX_BITS else str(int(bits))
+
+
 def engaged(bits: int) -> tuple[bool, bool, bool]:
     """Clutch n is engaged when bit n is set (Table 1)."""
     return _engaged(check_bits(bits))
