@@ -7,7 +7,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from dvsa_bringup.longrun import gap_stats_ms
+
+# The harness shared with the tests lives under test/ (not in the installed product).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
+from dvsa_harness.longrun import gap_stats_ms  # noqa: E402
 
 # A bare Python loop sleeping to absolute 1 ms deadlines, no ROS: what this host allows at best.
 BARE_LOOP = """

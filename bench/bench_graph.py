@@ -16,7 +16,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))
 
 from _common import bare_loop_gaps, print_rows, start_bare_loop, write_json  # noqa: E402
-from dvsa_bringup.longrun import run_realtime_graph  # noqa: E402
+from dvsa_harness.longrun import run_realtime_graph  # noqa: E402
 
 
 def rows_of(r: dict, bare: dict[str, float] | None) -> list[tuple[str, str, str]]:

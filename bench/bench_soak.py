@@ -17,7 +17,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))
 
 from _common import print_rows, write_json  # noqa: E402
 from bench_graph import rows_of  # noqa: E402
-from dvsa_bringup.longrun import run_realtime_graph  # noqa: E402
+from dvsa_harness.longrun import run_realtime_graph  # noqa: E402
 
 
 def main() -> None:

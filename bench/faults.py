@@ -17,7 +17,7 @@ from rich.console import Console  # noqa: E402
 from rich.table import Table  # noqa: E402
 
 from _common import write_json  # noqa: E402
-from dvsa_bringup import faults  # noqa: E402
+from dvsa_harness import faults  # noqa: E402
 
 
 def main() -> int:

@@ -10,7 +10,7 @@ import signal
 
 import pytest
 
-from dvsa_bringup import faults
+from dvsa_harness import faults
 
 
 def check(r: dict) -> None:

@@ -1,7 +1,7 @@
 """A 30 s soak of the full realtime graph (the 10 min one is bench/bench_soak.py): correctness only."""
 from __future__ import annotations
 
-from dvsa_bringup.longrun import run_realtime_graph
+from dvsa_harness.longrun import run_realtime_graph
 
 
 def test_thirty_seconds_with_a_switch_every_second_loses_nothing(tmp_path):

@@ -51,7 +51,7 @@ class ControllerNode(Node):
             self, "min_subscribers", 0, "answer states only once torque_command has this many matched "
             "subscribers (e.g. 2: plant and recorder), so a fast lockstep run loses no command", minimum=0)
         self.ramp_time = declare(
-            self, "ramp_time", 0.05, "a controller (re)started on a running plant (first state not at t = 0) "
+            self, "ramp_time", ControlLoop.DEFAULT_RAMP_TIME, "a controller (re)started on a running plant (first state not at t = 0) "
             "ramps its torque linearly from zero over this long [s], so a restart gives no torque step", minimum=0.0)
         self.require_reference = declare(
             self, "require_reference", False, "answer no state before a reference arrived (scenarios: the "

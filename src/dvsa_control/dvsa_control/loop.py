@@ -36,7 +36,9 @@ class ControlLoop:
     require_reference : answer no state before a reference arrived.
     """
 
-    def __init__(self, controller: Controller, dt: float, ramp_time: float = 0.05,
+    DEFAULT_RAMP_TIME = 0.05  # [s]: 35 N*m over 50 steps is at most 0.7 N*m per step
+
+    def __init__(self, controller: Controller, dt: float, ramp_time: float = DEFAULT_RAMP_TIME,
                  require_reference: bool = False) -> None:
         self.controller = controller
         self.dt = float(dt)

@@ -19,19 +19,21 @@ import numpy as np
 from dvsa_interfaces.srv import SetStiffness
 
 from dvsa_common import names
-from dvsa_common.config import default_parameter_file
+from dvsa_common.config import default_parameter_file, node_parameters
+from dvsa_control.loop import ControlLoop
 from dvsa_sim.model import ActuatorParams
 
-from .bag import read_run
-from .graph import Graph
-from .longrun import CONTROLLER_PARAMS, back_and_forth, lost_states, run_realtime_graph
-from .runner import STOP_ORDER, start_base
-from .scenarios import Scenario
-from .supervisor import Supervisor
+from dvsa_bringup.bag import read_run
+from dvsa_bringup.graph import Graph
+from dvsa_harness.longrun import CONTROLLER_PARAMS, back_and_forth, lost_states, run_realtime_graph
+from dvsa_bringup.runner import STOP_ORDER, start_base
+from dvsa_bringup.scenarios import Scenario
+from dvsa_bringup.supervisor import Supervisor
 
-DT = 0.001
-COMMAND_TIMEOUT = 0.05  # config/dvsa.yaml
-RAMP_TIME = 0.05        # the controllers' ramp_time default
+_CONFIG = node_parameters(default_parameter_file(), names.PLANT)  # the values the graph runs with
+DT = float(_CONFIG["dt"])
+COMMAND_TIMEOUT = float(_CONFIG["command_timeout"])
+RAMP_TIME = ControlLoop.DEFAULT_RAMP_TIME  # the controllers' ramp_time default
 # A controller joining a running plant starts at zero torque and ramps: its first command is at
 # most dt / ramp_time of the saturation (the LQR is also bumpless: xi starts where u = 0).
 RESTART_TORQUE_BOUND = ActuatorParams().torque_limit * DT / RAMP_TIME

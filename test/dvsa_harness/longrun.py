@@ -18,12 +18,12 @@ from dvsa_interfaces.srv import SetStiffness
 from dvsa_common import names
 from dvsa_common.config import default_parameter_file
 
-from .bag import read_run
-from .graph import Graph
-from .metrics import missing_steps, percentiles
-from .runner import CONTROLLER_EXE, STOP_ORDER, start_base
-from .scenarios import Scenario, Waypoint
-from .supervisor import Supervisor
+from dvsa_bringup.bag import read_run
+from dvsa_bringup.graph import Graph
+from dvsa_bringup.metrics import missing_steps, percentiles
+from dvsa_bringup.runner import CONTROLLER_EXE, STOP_ORDER, start_base
+from dvsa_bringup.scenarios import Scenario, Waypoint
+from dvsa_bringup.supervisor import Supervisor
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 # Answer only once plant and recorder both hear the commands (else the first ones go unrecorded).
