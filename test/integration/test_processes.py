@@ -86,7 +86,7 @@ def test_colcon_build_installs_ros2_run_executables(tmp_path):
     # The ament_python packages must build the ROS way; dvsa_interfaces is already in the venv.
     ws = tmp_path / "ws"
     (ws / "src").mkdir(parents=True)
-    for pkg in ("dvsa_sim", "dvsa_control", "dvsa_ident", "dvsa_bringup"):
+    for pkg in ("dvsa_common", "dvsa_sim", "dvsa_control", "dvsa_ident", "dvsa_bringup"):
         if (ROOT / "src" / pkg / "setup.py").exists():
             shutil.copytree(ROOT / "src" / pkg, ws / "src" / pkg,
                             ignore=shutil.ignore_patterns("*.egg-info", "__pycache__", "build"))

@@ -19,3 +19,8 @@ CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 # /diagnostics: 1 Hz status, as diagnostic_aggregator and rqt_robot_monitor expect it.
 DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# Command topics (``reference``) taken as ros2_controllers' JointTrajectoryController takes them: the
+# system default (reliable, volatile, depth 10) matches every publisher, latched or not. A second,
+# TRANSIENT_LOCAL subscription beside it gets what a latched publisher sent before we matched.
+COMMAND_TOPIC = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                           reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)

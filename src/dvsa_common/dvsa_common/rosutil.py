@@ -95,6 +95,21 @@ def declare_dataclass(node: Node, cls: type[T]) -> T:
     return cls(**{f.name: declare_field(node, cls, f.name) for f in dataclasses.fields(cls)})  # type: ignore[arg-type]
 
 
+def take_newest(subscription: Any, msg: Any) -> tuple[Any, int]:
+    """``msg`` or, if more samples wait in ``subscription``'s queue, the newest; and how many were passed over.
+
+    A controller answers the newest state: after a host stall, the states queued meanwhile would
+    only give commands the plant's watchdog refuses. (A depth-1 subscription would do this in DDS,
+    but EventsExecutor delivers nothing on one with these wheels, so the queue is drained here,
+    the way rclpy's executors take messages.)
+    """
+    skipped = 0
+    with subscription.handle:
+        while (taken := subscription.handle.take_message(subscription.msg_type, subscription.raw)) is not None:
+            msg, skipped = taken[0], skipped + 1
+    return msg, skipped
+
+
 def make_executor(context: rclpy.context.Context | None = None) -> rclpy.executors.Executor:
     """EventsExecutor: half the CPU and latency of SingleThreadedExecutor here (notes/ros-on-pip.md)."""
     from rclpy.experimental.events_executor import EventsExecutor

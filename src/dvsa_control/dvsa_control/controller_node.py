@@ -8,6 +8,7 @@ clock, so lockstep runs are deterministic. Callbacks convert messages and call t
 """
 from __future__ import annotations
 
+import time
 from typing import Any, Sequence
 
 import numpy as np
@@ -18,17 +19,18 @@ from dvsa_sim.clutch import plan_from_stamps
 from dvsa_sim.commands import order_by_joint
 from dvsa_sim.errors import DvsaInputError
 from dvsa_sim.model import JOINTS, ActuatorParams
-from dvsa_common.rosutil import declare, declare_dataclass, declare_numbers, run_node, to_ns
+from dvsa_common.rosutil import declare, declare_dataclass, declare_numbers, run_node, take_newest, to_ns
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from .controller import KINDS, Clutch
 from .ctc import DEFAULT_KD, DEFAULT_KP, ComputedTorque, check_gains
 from .errors import TrajectoryError
-from .loop import ControlLoop
+from .loop import ControlLoop, DuplicateFilter
 from .lqr import DEFAULT_Q, DEFAULT_R, LqrServo, weight_matrix
 from .trajectory import CubicTrajectory
 
@@ -79,10 +81,16 @@ class ControllerNode(Node):
         self._desired = JointState(name=list(JOINTS))
         self._command_pub = self.create_publisher(JointState, names.TORQUE_COMMAND, qos.STREAM)
         self._desired_pub = self.create_publisher(JointState, names.DESIRED, qos.STREAM)
-        self.create_subscription(JointState, names.JOINT_STATES, self._on_joint_state, qos.STREAM)
+        self._joint_sub = self.create_subscription(JointState, names.JOINT_STATES, self._on_joint_state, qos.STREAM)
         self.create_subscription(ActuatorState, names.ACTUATOR_STATE, self._on_actuator_state, qos.STREAM)
         self.create_subscription(ClutchState, names.CLUTCH_STATE, self._on_clutch_state, qos.LATCHED)
-        self.create_subscription(JointTrajectory, names.REFERENCE, self._on_reference, qos.LATCHED)
+        # Any publisher's reference is taken (volatile, as ros2 topic pub or a planner would send it), and
+        # a latched one's also when it published before we matched; the filter drops the twin deliveries.
+        self._references = DuplicateFilter()
+        self.create_subscription(JointTrajectory, names.REFERENCE, lambda m: self._on_reference(m, False),
+                                 qos.COMMAND_TOPIC, raw=True)
+        self.create_subscription(JointTrajectory, names.REFERENCE, lambda m: self._on_reference(m, True),
+                                 qos.LATCHED, raw=True)
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         # Wall clock: the status keeps coming while a lockstep run is paused.
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -121,7 +129,10 @@ class ControllerNode(Node):
             return
         self.loop.set_plan(plan)
 
-    def _on_reference(self, msg: JointTrajectory) -> None:
+    def _on_reference(self, data: bytes, latched: bool) -> None:
+        if self._references.seen(data, latched, time.monotonic()):
+            return
+        msg = deserialize_message(data, JointTrajectory)
         try:
             trajectory = CubicTrajectory.from_message(msg)
         except TrajectoryError as exc:
@@ -135,14 +146,15 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self) -> None:
         values = {"kind": self.kind, "states_received": self.states, "commands_sent": self.answered,
-                  "references_refused": self.refused_references, "bits": self.loop.clutch.bits if self.loop.clutch else -1}
+                  "states_skipped": self.loop.skipped_states, "references_refused": self.refused_references, "bits": self.loop.clutch.bits if self.loop.clutch else -1}
         level = diagnostics.OK if self.loop.clutch is not None else diagnostics.WARN
         message = "tracking" if self.loop.clutch is not None else "no actuator_state or clutch_state yet"
         status = diagnostics.status(f"{names.NAMESPACE}/{NODE_NAMES[self.kind]}", level, message, values)
         self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), status))
 
     def _on_joint_state(self, msg: JointState) -> None:
-        self.states += 1
+        msg, passed_over = take_newest(self._joint_sub, msg)
+        self.states += 1 + passed_over
         if self._command_pub.get_subscription_count() < self.min_subscribers:
             return  # lockstep: the plant announces the waiting state again
         try:

@@ -49,6 +49,8 @@ class ControlLoop:
         self.clutch: Clutch | None = None  # the clutches used for the latest answer
         self._plant_clutch: tuple[int, Clutch] | None = None  # (stamp ns, clutch) of the latest actuator_state
         self.first_stamp_ns: int | None = None
+        self.latest_ns: int | None = None  # stamp of the newest state answered
+        self.skipped_states = 0  # states never answered because a newer one was there first
 
     # -- inputs -------------------------------------------------------------------------------------
     def set_reference(self, trajectory: CubicTrajectory, start: float | None) -> None:
@@ -95,9 +97,34 @@ class ControlLoop:
         """
         if self.require_reference and self.holder.trajectory is None:
             return None
+        if self.latest_ns is not None and stamp_ns > self.latest_ns:
+            self.skipped_states += max(0, round((stamp_ns - self.latest_ns) * 1e-9 / self.dt) - 1)
+        self.latest_ns = stamp_ns if self.latest_ns is None else max(stamp_ns, self.latest_ns)
         t = stamp_ns * 1e-9
         ref = self.holder.sample(t, q)
         clutch = self.clutch_at(stamp_ns, q)
         if clutch is None:
             return Answer(np.zeros(2), ref)
         return Answer(self.controller.update(t, q, ref, clutch) * self.ramp(stamp_ns), ref)
+
+
+class DuplicateFilter:
+    """Drops the second delivery of one message taken by two subscriptions of one topic.
+
+    A latched publisher reaches both the volatile and the transient-local subscription; the
+    transient-local one also replays history on matching. ``seen(data, latched, now)`` is True
+    for a duplicate: a latched delivery equal to the last message taken (a replay or the twin of
+    a volatile delivery), or a volatile delivery equal to it within ``window`` [s] (its twin).
+    A volatile publisher re-sending the same message later is taken again (e.g. to restart a move).
+    """
+
+    def __init__(self, window: float = 0.5) -> None:
+        self.window = window
+        self._last: bytes | None = None
+        self._at = float("-inf")
+
+    def seen(self, data: bytes, latched: bool, now: float) -> bool:
+        duplicate = data == self._last and (latched or now - self._at <= self.window)
+        if not duplicate:
+            self._last, self._at = data, now
+        return duplicate
