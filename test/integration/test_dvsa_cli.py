@@ -106,9 +106,12 @@ def test_paper_with_a_short_configuration_writes_every_table_and_figure(tmp_path
     assert leftover_processes(str(tmp_path)) == []
 
 
-def test_up_runs_until_sigint_then_stops_every_node_with_the_bag_closed(tmp_path):
+def test_up_runs_until_sigint_then_stops_every_node_with_the_bag_closed(tmp_path, ros_context):
     import signal
     import time
+
+    from rclpy.node import Node
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     runs = tmp_path / "runs"
     proc = subprocess.Popen([*DVSA, "--runs", str(runs), "up", "--controller", "ctc"], cwd=tmp_path,
@@ -122,7 +125,16 @@ def test_up_runs_until_sigint_then_stops_every_node_with_the_bag_closed(tmp_path
             if "graph up" in line or not line:
                 break
         assert any("graph up" in line for line in lines), "".join(lines)
+        # A user's mistake while it runs: a reference for an unknown joint. Its WARN must reach this console.
+        user = Node("user", namespace="/dvsa", context=ros_context)
+        pub = user.create_publisher(JointTrajectory, "reference", 10)
+        bad = JointTrajectory(joint_names=["motor", "elbow"], points=[JointTrajectoryPoint(positions=[0.1, 0.1])])
+        deadline = time.monotonic() + 20.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        pub.publish(bad)
         time.sleep(2.0)  # two seconds of realtime at 1 kHz
+        user.destroy_node()
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
     finally:
@@ -131,6 +143,7 @@ def test_up_runs_until_sigint_then_stops_every_node_with_the_bag_closed(tmp_path
             proc.communicate(timeout=10)
     assert proc.returncode == 0, "".join(lines) + out
     assert "bag closed" in out
+    assert "[ctc_controller] WARN: reference refused" in out, out
     run = read_run(only_run(runs) / "bag")
     assert not run.truncated and len(run.joint_states) > 1000 and len(run.torque_command) > 1000
     assert leftover_processes(str(tmp_path)) == []

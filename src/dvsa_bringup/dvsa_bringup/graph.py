@@ -1,7 +1,7 @@
 """Starting the graph's nodes as processes (launch is unavailable) and stopping them in order.
 
 Each node is the console script ``ros2 run`` would start, with ``--ros-args``; its output goes to
-``<run>/logs/<node>.log``. A node that dies is reported with its exit code and the end of its log.
+``<run>/logs/<node>.log``, and its warnings also to the console (:mod:`dvsa_bringup.logs`). A node that dies is reported with its exit code and the end of its log.
 """
 from __future__ import annotations
 
@@ -13,6 +13,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
+
+from .logs import LogForwarder
 
 
 class NodeDied(RuntimeError):
@@ -147,8 +149,9 @@ class NodeProcess:
 class Graph:
     """The processes of one run; a context manager that always stops what it started."""
 
-    def __init__(self, log_dir: Path, network: bool = False) -> None:
+    def __init__(self, log_dir: Path, network: bool = False, forward_warnings: bool = True) -> None:
         self.log_dir = log_dir
+        self.forwarder = LogForwarder() if forward_warnings else None
         self.network = network
         self.dds_env = dds_environment(network)
         self.env = child_environment(network)
@@ -164,6 +167,8 @@ class Graph:
         node = NodeProcess(name, cmd, self.log_dir / f"{name}.log")
         node.start(self.env)
         self.nodes[name] = node
+        if self.forwarder is not None:
+            self.forwarder.follow(name, node.log_path)
         return node
 
     def check(self) -> None:
@@ -184,6 +189,8 @@ class Graph:
                 self.nodes[name].interrupt()
             for name in stage:
                 codes[name] = self.nodes[name].stop()
+        if self.forwarder is not None:
+            self.forwarder.close()
         return codes
 
     def __enter__(self) -> "Graph":
