@@ -7,7 +7,7 @@ with ``q = [theta_m, dtheta_m, theta_L, dtheta_L]`` [rad, rad/s]. The LQR servo
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 
 from .trajectory import CubicTrajectory, Reference
 
-KINDS = ("lqr", "ctc")
+KINDS = ("lqr", "ctc", "mpc")
 
 
 @dataclass(frozen=True)
@@ -70,16 +70,23 @@ class ReferenceHolder:
         """Replace the trajectory; ``start`` [s, graph clock] or None for 'at the next sample'."""
         self.trajectory, self.start = trajectory, start
 
-    def sample(self, t: float, q: ArrayLike) -> Reference:
-        """The reference at ``t`` [s] given the measured state ``q`` (for the initial hold)."""
+    def sample(self, t: float, q: ArrayLike, preview_steps: int = 0, dt: float = 1e-3) -> Reference:
+        """The reference at ``t`` [s] given the measured state ``q`` (for the initial hold).
+
+        ``preview_steps`` > 0 (a controller's ``preview_steps``) also fills ``Reference.preview``
+        with the next ``preview_steps`` steps of ``dt`` [s].
+        """
         q = np.asarray(q, dtype=float)
         if self._hold is None:
             self._hold = q[[0, 2]].copy()
         if self.trajectory is None:
-            return Reference.hold(self._hold)
+            return Reference.hold(self._hold, preview_steps, dt)
         if self.start is None:
             self.start = t
-        return self.trajectory.reference(t - self.start)
+        ref = self.trajectory.reference(t - self.start)
+        if preview_steps > 0:
+            ref = replace(ref, preview=self.trajectory.preview(t - self.start, preview_steps, dt))
+        return ref
 
 
 def make_controller(kind: str, params: model.ActuatorParams, dt: float, *, underactuated: bool = False,
@@ -99,4 +106,8 @@ def make_controller(kind: str, params: model.ActuatorParams, dt: float, *, under
 
         return ComputedTorque(params, DEFAULT_KP if kp is None else kp, DEFAULT_KD if kd is None else kd,
                               dt, underactuated=underactuated)
+    if kind == "mpc":
+        from .mpc import MpcController
+
+        return MpcController(params, dt, underactuated=underactuated)
     raise ValueError(f"controller kind must be one of {', '.join(KINDS)}, got {kind!r}")

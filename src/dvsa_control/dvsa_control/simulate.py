@@ -7,6 +7,7 @@ answer. This is the baseline the ROS graph is compared against.
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,8 +49,11 @@ class SimResult:
 
 def simulate(controller: Controller, trajectory: CubicTrajectory, plan: ClutchPlan | int, duration: float,
              params: ActuatorParams | None = None, dt: float = 1e-3,
-             initial: ArrayLike = (0.0, 0.0, 0.0, 0.0)) -> SimResult:
+             initial: ArrayLike = (0.0, 0.0, 0.0, 0.0), delay_steps: int = 0) -> SimResult:
     """Run ``controller`` on the true plant for ``duration`` [s] with the reference starting at t = 0.
+
+    A controller with a ``preview_steps`` attribute > 0 (MPC) gets the reference's preview over
+    that many steps in ``Reference.preview``.
 
     Parameters
     ----------
@@ -60,7 +64,11 @@ def simulate(controller: Controller, trajectory: CubicTrajectory, plan: ClutchPl
     params : the true plant (default ActuatorParams()); the controller has its own estimates.
     dt : plant step [s].
     initial : initial [theta_m, theta_m', theta_L, theta_L'], springs unloaded (as a plant reset).
+    delay_steps : the answer to the state of stamp k applies from step k + delay_steps; the plant
+        holds the previous torque meanwhile (zero before the first answer lands). 0 is lockstep.
     """
+    if int(delay_steps) != delay_steps or delay_steps < 0:
+        raise ValueError(f"delay_steps must be an integer >= 0, got {delay_steps!r}")
     plan = ClutchPlan(plan) if isinstance(plan, int) else plan
     x0 = np.asarray(initial, dtype=float)
     act = Actuator(params or ActuatorParams(), dt, bits=plan.bits_at(0.0, 0.5 * dt))
@@ -68,6 +76,9 @@ def simulate(controller: Controller, trajectory: CubicTrajectory, plan: ClutchPl
     controller.reset()
     holder = ReferenceHolder()
     holder.set(trajectory, 0.0)
+    preview_steps = int(getattr(controller, "preview_steps", 0) or 0)
+    in_flight: deque[np.ndarray] = deque()
+    held = np.zeros(2)
     n = int(round(duration / dt))
     t = np.arange(n + 1) * dt
     q, u = np.empty((n + 1, 4)), np.empty((n + 1, 2))
@@ -77,9 +88,15 @@ def simulate(controller: Controller, trajectory: CubicTrajectory, plan: ClutchPl
         if b != act.bits:
             act.set_bits(b)
         q[k], bits[k] = act.q, act.bits
-        r = holder.sample(t[k], act.q)
+        r = holder.sample(t[k], act.q, preview_steps, dt)
         ref[k], ref_v[k] = r.position, r.velocity
-        u[k] = act.step(controller.update(t[k], act.q.copy(), r, Clutch(act.bits, act.phi.copy())))
+        answer = controller.update(t[k], act.q.copy(), r, Clutch(act.bits, act.phi.copy()))
+        if delay_steps:
+            in_flight.append(answer)
+            if len(in_flight) > delay_steps:
+                held = in_flight.popleft()
+            answer = held
+        u[k] = act.step(answer)
     return SimResult(t, q, u, ref, ref_v, bits)
 
 

@@ -23,22 +23,44 @@ PAPER_DURATION = 3.0
 
 
 @dataclass(frozen=True)
+class Preview:
+    """The reference over the next steps: row i is at ``t + (i + 1) dt`` for a sample taken at ``t``.
+
+    ``positions`` [rad] and ``velocities`` [rad/s] have shape (n, 2), columns [motor, load].
+    A predictive controller (MPC) reads it; the caller fills it when the controller's
+    ``preview_steps`` is > 0.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    dt: float
+
+    def __len__(self) -> int:
+        return int(self.positions.shape[0])
+
+
+@dataclass(frozen=True)
 class Reference:
     """One sample of the reference for [motor, load]: rad, rad/s, rad/s^2 (arrays of 2).
 
     ``jerk`` [rad/s^3] is only used by the underactuated CTC (its flat output needs it); zero
-    when not given.
+    when not given. ``preview`` is the reference over the next steps (None: not asked for).
     """
 
     position: np.ndarray
     velocity: np.ndarray
     acceleration: np.ndarray
     jerk: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    preview: Preview | None = None
 
     @classmethod
-    def hold(cls, position: ArrayLike) -> "Reference":
-        """Stand still at ``position`` [rad]."""
-        return cls(np.array(position, dtype=float), np.zeros(2), np.zeros(2))
+    def hold(cls, position: ArrayLike, preview_steps: int = 0, dt: float = 1e-3) -> "Reference":
+        """Stand still at ``position`` [rad] (with a standing preview of ``preview_steps`` steps of ``dt`` [s])."""
+        pos = np.array(position, dtype=float)
+        preview = None
+        if preview_steps > 0:
+            preview = Preview(np.tile(pos, (preview_steps, 1)), np.zeros((preview_steps, 2)), float(dt))
+        return cls(pos, np.zeros(2), np.zeros(2), preview=preview)
 
 
 def cubic(t0: float, q0: ArrayLike, v0: ArrayLike, t1: float, q1: ArrayLike, v1: ArrayLike) -> np.ndarray:
@@ -132,6 +154,7 @@ class CubicTrajectory:
         if bad:
             raise NonFiniteError(f"segment {bad[0]} (times {t[bad[0]]} to {t[bad[0] + 1]} s) overflows: "
                                  "waypoints too far apart for their times")
+        self._stacked = np.stack(self.coeffs) if self.coeffs else np.zeros((0, 4, 2))  # for window()
 
     @staticmethod
     def _table(values: ArrayLike, n: int, what: str) -> np.ndarray:
@@ -164,6 +187,29 @@ class CubicTrajectory:
         vel = a[1] + s * (2 * a[2] + 3 * s * a[3])
         acc = 2 * a[2] + 6 * s * a[3]
         return pos, vel, acc
+
+    def window(self, t0: float, n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Positions [rad] and velocities [rad/s], each (n, 2), at ``t0 + i dt`` for i = 0..n-1.
+
+        The same values as :meth:`sample` at each time (to rounding), evaluated in one pass.
+        """
+        t = t0 + dt * np.arange(n)
+        if not self.coeffs:
+            return np.tile(self.positions[0], (n, 1)), np.zeros((n, 2))
+        seg = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.coeffs) - 1)
+        a = self._stacked[seg]  # (n, 4, 2)
+        s = (t - self.times[seg])[:, None]
+        pos = a[:, 0] + s * (a[:, 1] + s * (a[:, 2] + s * a[:, 3]))
+        vel = a[:, 1] + s * (2 * a[:, 2] + 3 * s * a[:, 3])
+        before, after = t <= self.times[0], t >= self.times[-1]
+        pos[before], pos[after] = self.positions[0], self.positions[-1]
+        vel[before | after] = 0.0
+        return pos, vel
+
+    def preview(self, t: float, n: int, dt: float) -> Preview:
+        """The :class:`Preview` of the ``n`` steps of ``dt`` [s] after ``t`` [s]."""
+        pos, vel = self.window(t + dt, n, dt)
+        return Preview(pos, vel, float(dt))
 
     def reference(self, t: float) -> Reference:
         """:meth:`sample` at ``t`` [s] as a Reference, with the segment's jerk 6 a3 [rad/s^3]."""
