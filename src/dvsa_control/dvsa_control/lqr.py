@@ -15,21 +15,37 @@ this one is stable by construction at the actual 1 kHz rate.
 The spring preload ``c = preload_torque(bits, phi)`` (rest deflections, eq. 3) is compensated
 so the design model is exact after a switch: fully actuated, ``u += [-c, +c]``; underactuated,
 the motor angle is shifted by ``c / (N K_eq)``, the deflection at which the spring is relaxed.
+
+Computational delay (``delay_steps = d`` > 0): the command answering state k applies from step
+k + d, so the design state carries the d commands in flight, ``z = [q, xi, u_{k-d}, .., u_{k-1}]``
+with ``q_{k+1} = Ad q_k + Bd u_{k-d}``, and ``u_k = -K q + K_I xi - K_u [u_{k-d} .. u_{k-1}]``.
+d = 0 is the design above, computed by the same code (lockstep results do not move).
+
+Anti-windup (issue 14): the integrator stands still while the plant reports the watchdog tripped
+or a joint clamped (:class:`~dvsa_control.plant_status.PlantStatus`), and while the command is
+saturated in the direction the integration would push it (conditional integration). After a gap
+(a stamp more than ``max_gap_steps`` after the previous one, or the first state after such a
+freeze) the servo re-enters as it joins: ``xi`` is re-seeded so the command continues from the
+torque the plant applies (zero after the watchdog), and the position error the gap left is taken out of the integrator's
+reference and handed back along a cubic over ``reentry_time``, so the servo
+catches up with the torque a smooth move needs instead of the one its gains would give to a step.
 """
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import control
 import numpy as np
+import scipy.linalg
 from dvsa_sim import model
 from dvsa_sim.model import ActuatorParams
 from numpy.typing import ArrayLike
 
 from .controller import Clutch
 from .errors import DesignError, WeightError
+from .plant_status import NOMINAL, PlantStatus
 from .trajectory import Reference
 
 DEFAULT_Q = (1.0e6, 10.0, 1.0e6, 10.0, 1.0e10, 1.0e10)
@@ -45,6 +61,14 @@ cubic needs < 0.4 N*m, far from the 35 N*m limit.
 """
 DEFAULT_R = (1.0, 1.0)
 """Diagonal of R over [T_in, T_ext] [1/(N*m)^2]."""
+DEFAULT_MAX_GAP_STEPS = 5
+"""A stamp more than this many steps after the previous one is a gap (re-entry), not a skipped state.
+Below it the integrator takes the missed steps' worth of error in one go."""
+DEFAULT_REENTRY_TIME = 0.3
+"""[s] The error a gap left is handed back to the servo along a cubic over this long. A 0.5 s stop
+in the middle of the paper's move leaves ~2.5 deg (44 mrad) behind; catching up along a cubic
+needs a peak acceleration 6 e / T^2 = 2.9 rad/s^2, about 0.07 N*m on the 0.025 kg*m^2 of both
+inertias, the size of what the move itself needs."""
 
 _C2 = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
 
@@ -82,24 +106,43 @@ def check_weights(q_weight: ArrayLike, r_weight: ArrayLike, bits: int | str = "a
 
 @dataclass(frozen=True)
 class ServoGains:
-    """One bits level's servo: ``u = -K q + K_I xi`` (eq. 22) and its discrete closed-loop poles."""
+    """One bits level's servo: ``u = -K q + K_I xi - K_u b`` (eq. 22; b the commands in flight)."""
 
     bits: int
     K: np.ndarray        # (m, 4) [N*m/rad, N*m*s/rad]
     K_I: np.ndarray      # (m, p) [N*m/(rad*s)]
     poles: np.ndarray    # eigenvalues of Phi - Gamma K_hat (inside the unit circle)
     underactuated: bool
+    K_u: np.ndarray = field(default_factory=lambda: np.zeros((2, 0)))  # (m, d m) [-], d = delay_steps
+
+    @property
+    def delay_steps(self) -> int:
+        return self.K_u.shape[1] // self.K.shape[0]
 
 
-def augmented(params: ActuatorParams, bits: int, dt: float, underactuated: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """The discrete augmented pair (Phi, Gamma) over ``z = [q, xi]`` (eq. 21 sampled at ``dt``)."""
+def augmented(params: ActuatorParams, bits: int, dt: float, underactuated: bool = False,
+              delay_steps: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The discrete augmented pair (Phi, Gamma) over ``z = [q, xi, u_{k-d} .. u_{k-1}]`` (eq. 21 at ``dt``).
+
+    With ``delay_steps = d = 0`` that is ``z = [q, xi]``; for d > 0 the plant takes the oldest
+    command in flight and the new one enters at the end of the shift register.
+    """
     a, b = model.state_space(params, bits)
     ad, bd = model.zoh(a, b, dt)
     c2 = _C2[1:] if underactuated else _C2
     bd = bd[:, :1] if underactuated else bd
     p, m = c2.shape[0], bd.shape[1]
-    phi = np.block([[ad, np.zeros((4, p))], [-dt * c2, np.eye(p)]])
-    gamma = np.vstack([bd, np.zeros((p, m))])
+    if delay_steps == 0:
+        phi = np.block([[ad, np.zeros((4, p))], [-dt * c2, np.eye(p)]])
+        gamma = np.vstack([bd, np.zeros((p, m))])
+        return phi, gamma
+    dm = delay_steps * m
+    phi = np.zeros((4 + p + dm, 4 + p + dm))
+    phi[:4, :4], phi[:4, 4 + p:4 + p + m] = ad, bd
+    phi[4:4 + p, :4], phi[4:4 + p, 4:4 + p] = -dt * c2, np.eye(p)
+    phi[4 + p:4 + p + dm - m, 4 + p + m:] = np.eye(dm - m)
+    gamma = np.zeros((4 + p + dm, m))
+    gamma[-m:] = np.eye(m)
     return phi, gamma
 
 
@@ -115,7 +158,8 @@ def _uncontrollable_mode(phi: np.ndarray, gamma: np.ndarray) -> complex | None:
 
 
 def design_lqr_servo(params: ActuatorParams, bits: int, q_weight: ArrayLike = DEFAULT_Q,
-                     r_weight: ArrayLike = DEFAULT_R, dt: float = 1e-3, underactuated: bool = False) -> ServoGains:
+                     r_weight: ArrayLike = DEFAULT_R, dt: float = 1e-3, underactuated: bool = False,
+                     delay_steps: int = 0) -> ServoGains:
     """Design the type-one servo of eqs. 20-23 for one stiffness level.
 
     Parameters
@@ -133,6 +177,9 @@ def design_lqr_servo(params: ActuatorParams, bits: int, q_weight: ArrayLike = DE
     underactuated : bool
         T_ext is not ours: design with B's first column, integral action on theta_L only, using
         Q without its xi_m row and column and R[0, 0].
+    delay_steps : int
+        Steps d from a state to the step its command applies from (0: the same step). The
+        commands in flight are not weighted in Q (they are the past, not an error).
 
     Returns
     -------
@@ -146,6 +193,9 @@ def design_lqr_servo(params: ActuatorParams, bits: int, q_weight: ArrayLike = DE
     bits = model.check_bits(bits)
     if not dt > 0:
         raise DesignError(f"LQR design for bits {bits}: dt must be > 0 s, got {dt}")
+    if int(delay_steps) != delay_steps or delay_steps < 0:
+        raise DesignError(f"LQR design for bits {bits}: delay_steps must be an integer >= 0, got {delay_steps!r}")
+    delay_steps = int(delay_steps)
     q_w = np.asarray(q_weight, dtype=float)
     r_w = np.asarray(r_weight, dtype=float)
     try:
@@ -157,7 +207,9 @@ def design_lqr_servo(params: ActuatorParams, bits: int, q_weight: ArrayLike = DE
     if underactuated:
         keep = [0, 1, 2, 3, 5]
         q, r = q[np.ix_(keep, keep)], r[:1, :1]
-    phi, gamma = augmented(params, bits, dt, underactuated)
+    phi, gamma = augmented(params, bits, dt, underactuated, delay_steps)
+    if delay_steps:
+        q = scipy.linalg.block_diag(q, np.zeros((delay_steps * r.shape[0],) * 2))
     mode = _uncontrollable_mode(phi, gamma)
     if mode is not None:
         why = " (no spring engaged: T_in cannot move the load)" if underactuated and bits == 0 else ""
@@ -171,7 +223,10 @@ def design_lqr_servo(params: ActuatorParams, bits: int, q_weight: ArrayLike = DE
     if np.max(np.abs(poles)) >= 1.0 - 1e-9:
         raise DesignError(f"LQR design for bits {bits}: closed loop not stable "
                           f"(largest |pole| {np.max(np.abs(poles)):.9f}); Q must see every unstable mode")
-    return ServoGains(bits, k_hat[:, :4], -k_hat[:, 4:], poles, underactuated)
+    p = 1 if underactuated else 2
+    if delay_steps == 0:
+        return ServoGains(bits, k_hat[:, :4], -k_hat[:, 4:], poles, underactuated, np.zeros((p, 0)))
+    return ServoGains(bits, k_hat[:, :4], -k_hat[:, 4:4 + p], poles, underactuated, k_hat[:, 4 + p:])
 
 
 class LqrServo:
@@ -189,36 +244,77 @@ class LqrServo:
     (at rest at zero that is ``xi = 0``); a servo started mid-motion then starts from a zero
     command instead of ``-K q`` (~ -35 N*m saturated at 2 deg), which is what lets it drop in
     for the CTC node on a running plant.
+
+    Parameters
+    ----------
+    params, dt, q_weight, r_weight, underactuated : as :func:`design_lqr_servo`.
+    warn : where warnings go (default: this module's logger).
+    delay_steps : int
+        Commands apply ``delay_steps`` steps after the state they answer (0: lockstep, today's design).
+    max_gap_steps : int
+        A stamp more than this many steps after the previous is a gap: re-enter (module docstring).
+    reentry_time : float
+        [s] Over how long the error a gap left is handed back to the servo (0: at once).
+
+    Attributes
+    ----------
+    frozen_steps, saturated_steps, reentries : int
+        Updates whose integration was skipped because the plant was not applying our commands,
+        because the command was saturated, and how many times the servo re-entered (diagnostics).
     """
 
     def __init__(self, params: ActuatorParams, dt: float = 1e-3, q_weight: ArrayLike = DEFAULT_Q,
                  r_weight: ArrayLike = DEFAULT_R, underactuated: bool = False,
-                 warn: Callable[[str], None] | None = None) -> None:
+                 warn: Callable[[str], None] | None = None, *, delay_steps: int = 0,
+                 max_gap_steps: int = DEFAULT_MAX_GAP_STEPS, reentry_time: float = DEFAULT_REENTRY_TIME) -> None:
+        if int(max_gap_steps) != max_gap_steps or max_gap_steps < 1:
+            raise DesignError(f"LQR max_gap_steps must be an integer >= 1, got {max_gap_steps!r}")
+        if not (np.isfinite(reentry_time) and reentry_time >= 0):
+            raise DesignError(f"LQR reentry_time must be >= 0 s, got {reentry_time!r}")
         self.params, self.dt, self.underactuated = params, float(dt), bool(underactuated)
+        self.delay_steps, self.max_gap_steps, self.reentry_time = int(delay_steps), int(max_gap_steps), float(reentry_time)
         self.warn = warn or logging.getLogger(__name__).warning
         self.gains: dict[int, ServoGains | None] = {}
         self.unavailable: dict[int, str] = {}
         for bits in range(model.MAX_BITS + 1):
             try:
-                self.gains[bits] = design_lqr_servo(params, bits, q_weight, r_weight, dt, underactuated)
+                self.gains[bits] = design_lqr_servo(params, bits, q_weight, r_weight, dt, underactuated, delay_steps)
             except DesignError as exc:
                 if not (underactuated and bits == 0):
                     raise
                 self.gains[bits], self.unavailable[bits] = None, str(exc)
         self._c2 = _C2[1:] if underactuated else _C2
+        self._m = 1 if underactuated else 2
         self.reset()
 
     def reset(self) -> None:
         self.xi: np.ndarray | None = None  # set at the first update (bumpless start)
         self._bits: int | None = None
         self._t_last: float | None = None
-        self._before: tuple[np.ndarray | None, int | None] = (None, None)
+        self._pending = np.zeros(self.delay_steps * self._m)  # design inputs in flight, oldest first
+        self._frozen = False                # the previous update saw the plant not applying our commands
+        self._last_u = np.zeros(2)          # the previous command
+        self._reentry: tuple[float, np.ndarray] | None = None  # (start [s], error handed back [rad])
+        self._before: tuple = self._snapshot()
         self._warned = False
+        self.frozen_steps = self.saturated_steps = self.reentries = 0
 
-    def update(self, t: float, q: np.ndarray, ref: Reference, clutch: Clutch) -> np.ndarray:
+    def _snapshot(self) -> tuple:
+        return (self.xi, self._bits, self._pending, self._frozen, self._last_u, self._reentry)
+
+    def update(self, t: float, q: np.ndarray, ref: Reference, clutch: Clutch,
+               status: PlantStatus = NOMINAL) -> np.ndarray:
+        """Torques [T_in, T_ext] [N*m] (saturated) answering state ``q`` at ``t`` [s].
+
+        ``status`` is what the plant reports at this stamp (default: applying our commands,
+        nothing clamped, which is every lockstep run): while it is ``frozen`` the integrator
+        stands still, and the first state after it re-enters (module docstring).
+        """
         if t == self._t_last:  # the same step again: answer it from the state it started with
-            self.xi, self._bits = self._before
-        self._t_last, self._before = t, (self.xi, self._bits)
+            self.xi, self._bits, self._pending, self._frozen, self._last_u, self._reentry = self._before
+        steps = 1 if self._t_last is None else max(1, int(round((t - self._t_last) / self.dt)))
+        gap = steps > self.max_gap_steps or (self._frozen and not status.frozen)
+        self._t_last, self._before = t, self._snapshot()
         q = np.asarray(q, dtype=float)
         g = self.gains[clutch.bits]
         if g is None:
@@ -229,21 +325,85 @@ class LqrServo:
             return np.zeros(2)
         self._warned = False
         c = model.preload_torque(clutch.bits, clutch.phi, self.params)
+        d = self.delay_steps
         if self.underactuated:
             x = q.copy()  # the motor angle relative to where the engaged springs are relaxed
             x[0] -= c / (self.params.gear_ratio * model.k_eq(clutch.bits, self.params.k0))
             old = self.gains[self._bits] if self._bits is not None else None
             if self.xi is None:
-                self.xi = np.linalg.solve(g.K_I, g.K @ x)
+                self.xi = np.linalg.solve(g.K_I, g.K @ x + (g.K_u @ self._pending if d else 0.0))
+            elif gap:
+                self._reenter(t, g, x, np.zeros(1), status, q, ref)
             elif old is not None and old is not g:
-                self.xi = np.linalg.solve(g.K_I, old.K_I @ self.xi + (g.K - old.K) @ x)
-            u = np.array([(-g.K @ x + g.K_I @ self.xi)[0], 0.0])
+                if d:
+                    self.xi = np.linalg.solve(g.K_I, old.K_I @ self.xi + (g.K - old.K) @ x
+                                              + (g.K_u - old.K_u) @ self._pending)
+                else:
+                    self.xi = np.linalg.solve(g.K_I, old.K_I @ self.xi + (g.K - old.K) @ x)
+            v = -g.K @ x + g.K_I @ self.xi
+            if d:
+                v = v - g.K_u @ self._pending
+            u = np.array([v[0], 0.0])
             r = np.asarray(ref.position, dtype=float)[[1]]
         else:
+            x = q
+            preload = np.array([-c, c])
             if self.xi is None:
-                self.xi = np.linalg.solve(g.K_I, g.K @ q)
-            u = -g.K @ q + g.K_I @ self.xi + np.array([-c, c])
+                self.xi = np.linalg.solve(g.K_I, g.K @ q + (g.K_u @ self._pending if d else 0.0))
+            elif gap:
+                self._reenter(t, g, x, preload, status, q, ref)
+            if d:
+                u = -g.K @ q + g.K_I @ self.xi - g.K_u @ self._pending + preload
+            else:
+                u = -g.K @ q + g.K_I @ self.xi + np.array([-c, c])
             r = np.asarray(ref.position, dtype=float)
         self._bits = clutch.bits
-        self.xi = self.xi + self.dt * (r - self._c2 @ q)
-        return model.saturate(u, self.params.torque_limit)
+        limit = self.params.torque_limit
+        out = model.saturate(u, limit)
+        if self._reentry is not None:
+            r = r - self._handed_back(t)
+        if status.frozen:
+            self.frozen_steps += 1  # the plant is not applying our commands: its error is not ours to integrate
+        else:
+            step = self.dt if steps == 1 else self.dt * steps
+            increment = step * (r - self._c2 @ q)
+            pushing = np.sign(g.K_I @ increment) == np.sign(u[:self._m])
+            if np.any((np.abs(u[:self._m]) > limit) & pushing):
+                self.saturated_steps += 1  # conditional integration: not deeper into the limit
+            else:
+                self.xi = self.xi + increment
+        if d:
+            design = out[:self._m] - (0.0 if self.underactuated else preload)
+            self._pending = np.concatenate([self._pending[self._m:], design])
+        self._frozen, self._last_u = status.frozen, out
+        return out
+
+    def _reenter(self, t: float, g: ServoGains, x: np.ndarray, preload: np.ndarray, status: PlantStatus,
+                 q: np.ndarray, ref: Reference) -> None:
+        """Re-seed ``xi`` (and the commands in flight) so the command continues from what the plant applies."""
+        if status.applied is not None:
+            u0 = np.asarray(status.applied, dtype=float)
+        else:
+            u0 = np.zeros(2) if self._frozen else self._last_u
+        design = u0[:self._m] - (0.0 if self.underactuated else preload)
+        if self.delay_steps:
+            self._pending = np.tile(design, self.delay_steps)
+        self.xi = np.linalg.solve(g.K_I, design + g.K @ x + (g.K_u @ self._pending if self.delay_steps else 0.0))
+        e0 = np.asarray(ref.position, dtype=float)[[1] if self.underactuated else [0, 1]] - self._c2 @ q
+        self._reentry = (t, e0) if self.reentry_time > 0 else None
+        self.reentries += 1
+
+    def _handed_back(self, t: float) -> np.ndarray:
+        """The part of the gap's error still taken out of the reference [rad]: e0 (1 - 3 s^2 + 2 s^3).
+
+        The servo's reference starts where the plant is and joins the trajectory with zero slope
+        after ``reentry_time``. (Matching the plant's velocity too, a Hermite blend, measured
+        0.16 N*m peak instead of 0.12 N*m after a 0.5 s stop mid-move: the catch-up comes later
+        and harder.)
+        """
+        start, e0 = self._reentry  # type: ignore[misc]
+        s = (t - start) / self.reentry_time
+        if s >= 1.0:
+            self._reentry = None
+            return np.zeros_like(e0)
+        return e0 * (1.0 - s * s * (3.0 - 2.0 * s))
