@@ -72,6 +72,64 @@ scenarios:
     trajectory:
       - {time: 0.0, motor: 0.0, load: 0.0}
       - {time: 3.0, motor: 10.0, load: 5.0}
+  paper-mpc-bits7:
+    section: "5.2.1"
+    description: MPC (OSQP, 20-step preview), all clutches engaged (K_eq = 7 K0) the entire time
+    controller: mpc
+    stiffness: {bits: 7}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 10.0}
+  paper-mpc-switching:
+    section: "5.2.2"
+    description: MPC, bits 2 on [0,1), 5 on [1,2), 7 on [2,3] while moving
+    controller: mpc
+    stiffness: {bits: 2, schedule: [[1.0, 5], [2.0, 7]]}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 10.0}
+  deflection-mpc-bits7:
+    section: "5.2.1"
+    description: MPC, bits 7, motor to 10 deg and load to 5 deg (springs loaded)
+    controller: mpc
+    stiffness: {bits: 7}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 5.0}
+  deflection-mpc-switching:
+    section: "5.2.2"
+    description: MPC, bits 2 -> 5 -> 7 at 1 s and 2 s, motor to 10 deg and load to 5 deg
+    controller: mpc
+    stiffness: {bits: 2, schedule: [[1.0, 5], [2.0, 7]]}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 3.0, motor: 10.0, load: 5.0}
+  # saturation-*: the torque limit binds. Both joints 0 -> 90 deg in 65 ms: the cubic's peak
+  # acceleration 6 * 90 deg / (65 ms)^2 = 2230 rad/s^2 asks CTC for 47.7 N*m on the load (> 35).
+  saturation-lqr-bits7:
+    description: LQR, bits 7, both joints 0 -> 90 deg in 65 ms (CTC would need 47.7 N*m; limit 35)
+    controller: lqr
+    duration: 1.0
+    stiffness: {bits: 7}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 0.065, motor: 90.0, load: 90.0}
+  saturation-ctc-bits7:
+    description: CTC, bits 7, both joints 0 -> 90 deg in 65 ms (CTC would need 47.7 N*m; limit 35)
+    controller: ctc
+    duration: 1.0
+    stiffness: {bits: 7}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 0.065, motor: 90.0, load: 90.0}
+  saturation-mpc-bits7:
+    description: MPC, bits 7, both joints 0 -> 90 deg in 65 ms (CTC would need 47.7 N*m; limit 35)
+    controller: mpc
+    duration: 1.0
+    stiffness: {bits: 7}
+    trajectory:
+      - {time: 0.0, motor: 0.0, load: 0.0}
+      - {time: 0.065, motor: 90.0, load: 90.0}
   smoke:
     description: a short lockstep LQR move for tests (0.5 s)
     controller: lqr

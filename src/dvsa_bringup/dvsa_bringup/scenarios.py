@@ -13,7 +13,7 @@ from dvsa_sim.config import config_dir
 from dvsa_sim.errors import DvsaInputError
 from dvsa_sim.model import JOINTS, check_bits
 
-CONTROLLERS = ("lqr", "ctc")
+CONTROLLERS = ("lqr", "ctc", "mpc")
 MODES = ("lockstep", "realtime")
 
 
