@@ -214,6 +214,7 @@ class MpcController:
     def reset(self) -> None:
         """Forget the plans and the commands in flight (at rest: zero torque pending)."""
         self._plan: np.ndarray | None = None
+        self._rows = np.empty((self.preview_steps + 1, 4))
         self._pending = np.zeros((self.delay_steps, self.m))
         self._level: _Level | None = None
         self._t_last: float | None = None
@@ -222,17 +223,15 @@ class MpcController:
 
     def _reference_rows(self, ref: Reference, shift: float) -> np.ndarray:
         """Reference states [theta_m - shift, theta_m', theta_L, theta_L'] at steps d .. d + H, (H + 1, 4)."""
-        n = self.preview_steps + 1
-        pos = np.empty((n, 2))
-        vel = np.empty((n, 2))
-        pos[0], vel[0] = ref.position, ref.velocity
+        rows = self._rows  # reused: this runs every step
+        rows[0, 0::2], rows[0, 1::2] = ref.position, ref.velocity
         have = 0
         if ref.preview is not None:
-            have = min(len(ref.preview), n - 1)
-            pos[1:have + 1], vel[1:have + 1] = ref.preview.positions[:have], ref.preview.velocities[:have]
-        if have < n - 1:  # no (or too short a) preview: hold the last sample known
-            pos[have + 1:], vel[have + 1:] = pos[have], vel[have]
-        rows = np.column_stack([pos[:, 0] - shift, vel[:, 0], pos[:, 1], vel[:, 1]])
+            have = min(len(ref.preview), rows.shape[0] - 1)
+            rows[1:have + 1, 0::2] = ref.preview.positions[:have]
+            rows[1:have + 1, 1::2] = ref.preview.velocities[:have]
+        rows[have + 1:] = rows[have]  # no (or too short a) preview: hold the last sample known
+        rows[:, 0] -= shift
         return rows[self.delay_steps:]
 
     def update(self, t: float, q: np.ndarray, ref: Reference, clutch: Clutch,
@@ -271,8 +270,8 @@ class MpcController:
         else:
             self.fallbacks += 1
             plan = self._shifted() if self._plan is not None else np.zeros(self.m * self.horizon)
-        plan = model.saturate(plan, self.params.torque_limit)
-        u = plan[:self.m]
+        # OSQP meets the box to its tolerance (~1e-5 N*m): clip what is sent, so it never exceeds the limit.
+        u = np.clip(plan[:self.m], -self.params.torque_limit, self.params.torque_limit)
         self._commit(u, plan)
         return np.array([u[0], 0.0]) if self.underactuated else u.copy()
 
