@@ -29,7 +29,7 @@ except ImportError:  # a checkout without the packages installed
     root = Path(__file__).resolve().parents[1]
     sys.path[:0] = [str(root / "src" / "dvsa_sim"), str(root / "src" / "dvsa_control")]
     from dvsa_control.controller import make_controller
-from dvsa_control.lqr import LqrServo
+from dvsa_control.lqr import REALTIME_Q, LqrServo
 from dvsa_control.mpc import MpcController
 from dvsa_control.simulate import metrics, simulate
 from dvsa_control.trajectory import CubicTrajectory, paper_reference
@@ -107,31 +107,39 @@ def timing(rows: list[dict]) -> None:
 
 
 def delay_rows() -> list[dict]:
-    """Worst-axis RMS [rad] and peak |T| [N*m] with commands applied d steps late (paper reference)."""
+    """Worst-axis RMS [rad] and peak |T| [N*m] with commands applied d steps late (paper reference).
+
+    Designs: delay-unaware (designed for 0), delay-aware (designed for the actual d), and the
+    fixed realtime choice (LQR with REALTIME_Q designed for 1 step) on every actual d.
+    """
     params = ActuatorParams()
+    designs = (("lqr", lambda d: (LqrServo(params, 1e-3), 0)),
+               ("lqr-aware", lambda d: (LqrServo(params, 1e-3, delay_steps=d), d)),
+               ("lqr-realtime", lambda d: (LqrServo(params, 1e-3, REALTIME_Q, delay_steps=1), 1)),
+               ("mpc", lambda d: (MpcController(params, 1e-3), 0)),
+               ("mpc-aware", lambda d: (MpcController(params, 1e-3, delay_steps=d), d)))
     out = []
     for plan in PLANS:
         for d in (0, 1, 2, 3):
-            for name, build in (("lqr", lambda d: LqrServo(params, 1e-3)),
-                                ("lqr-aware", lambda d: LqrServo(params, 1e-3, delay_steps=d)),
-                                ("mpc", lambda d: MpcController(params, 1e-3)),
-                                ("mpc-aware", lambda d: MpcController(params, 1e-3, delay_steps=d))):
+            for name, build in designs:
                 if d == 0 and name.endswith("aware"):
                     continue
+                controller, designed_for = build(d)
                 with np.errstate(all="ignore"):
-                    result = simulate(build(d), REFERENCES["paper"], PLANS[plan], DURATION + 0.5, params, delay_steps=d)
+                    result = simulate(controller, REFERENCES["paper"], PLANS[plan], DURATION + 0.5, params,
+                                      delay_steps=d)
                 rms = float(metrics(result).rms_error.max())
-                out.append({"plan": plan, "delay_steps": d, "design": name, "worst_rms_rad": rms,
-                            "max_torque": float(np.abs(result.u).max())})
+                out.append({"plan": plan, "delay_steps": d, "design": name, "designed_for": designed_for,
+                            "worst_rms_rad": rms, "max_torque": float(np.abs(result.u).max())})
     return out
 
 
 def delay_table(rows: list[dict]) -> None:
-    print("\nComputational delay: the answer to state k applies from step k + d (paper reference, 3.5 s); "
-          "'-aware' designs for that d")
-    print(f"{'plan':<8}{'d':>3}  {'design':<11}{'worst RMS [rad]':>16}{'|T|max [N*m]':>14}")
+    print("\nComputational delay: the answer to state k applies from step k + d (paper reference, 3.5 s)")
+    print(f"{'plan':<8}{'d':>3}  {'design':<14}{'for d':>6}{'worst RMS [rad]':>17}{'|T|max [N*m]':>14}")
     for r in rows:
-        print(f"{r['plan']:<8}{r['delay_steps']:>3}  {r['design']:<11}{r['worst_rms_rad']:16.3e}{r['max_torque']:14.2f}")
+        print(f"{r['plan']:<8}{r['delay_steps']:>3}  {r['design']:<14}{r['designed_for']:>6}"
+              f"{r['worst_rms_rad']:17.3e}{r['max_torque']:14.2f}")
 
 
 def targets(rows: list[dict], delays: list[dict]) -> list[tuple[str, bool]]:
@@ -155,10 +163,11 @@ def targets(rows: list[dict], delays: list[dict]) -> list[tuple[str, bool]]:
     checks.append((f"MPC update + solve p99 on paper-*: wall {p99:.3f} ms, CPU {cpu99:.3f} ms <= 0.2 ms "
                    f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)", p99 <= 0.2))
     for plan in PLANS:
-        aware = [r for r in delays if r["plan"] == plan and r["design"] == "lqr-aware" and r["delay_steps"] in (1, 2)]
-        checks.append((f"delay-aware LQR, {plan}, d = 1, 2: worst RMS "
-                       + ", ".join(f"{r['worst_rms_rad']:.2e}" for r in aware) + " rad <= 2e-3 rad",
-                       all(r["worst_rms_rad"] <= 2e-3 for r in aware)))
+        for design, ds in (("lqr-aware", (1, 2)), ("lqr-realtime", (0, 1, 2, 3))):
+            got = [r for r in delays if r["plan"] == plan and r["design"] == design and r["delay_steps"] in ds]
+            checks.append((f"{design} LQR, {plan}, actual d = {', '.join(map(str, ds))}: worst RMS "
+                           + ", ".join(f"{r['worst_rms_rad']:.2e}" for r in got) + " rad <= 2e-3 rad",
+                           all(r["worst_rms_rad"] <= 2e-3 for r in got)))
     print("\nTargets (issues 14, 15)")
     for text, ok in checks:
         print(f"  {'PASS' if ok else 'FAIL'}  {text}")

@@ -6,6 +6,7 @@ Measured (paper reference, both joints 0 -> 10 deg in 3 s, 3.5 s runs):
                                                                new:   peak 0.122 N*m, final error 1e-16 rad
     commands 2 steps late, delay-unaware servo                 worst RMS 3.7e-2 rad, 35 N*m (unstable)
     commands 1 / 2 / 3 steps late, delay-aware servo           worst RMS 1.09e-3 / 1.15e-3 / 1.21e-3 rad
+    REALTIME_Q designed for 1 step, commands 0-3 steps late    worst RMS 1.40e-3 rad, peak 0.41 N*m
 """
 import math
 
@@ -14,7 +15,7 @@ import pytest
 
 from dvsa_control.controller import Clutch, make_controller
 from dvsa_control.errors import DesignError
-from dvsa_control.lqr import DEFAULT_Q, DEFAULT_R, LqrServo, augmented, design_lqr_servo
+from dvsa_control.lqr import DEFAULT_Q, DEFAULT_R, REALTIME_Q, LqrServo, augmented, design_lqr_servo
 from dvsa_control.plant_status import NOMINAL, PlantStatus
 from dvsa_control.simulate import metrics, simulate
 from dvsa_control.trajectory import CubicTrajectory, Reference, paper_reference
@@ -187,6 +188,21 @@ def test_with_two_steps_of_delay_only_the_delay_aware_servo_tracks(plan):
     assert np.abs(unaware.u).max() == P.torque_limit and metrics(unaware).rms_error.max() > 1e-2
     assert metrics(aware).rms_error.max() <= 2e-3
     assert np.abs(aware.u).max() < 0.5  # the move needs 0.04 N*m (0.35 N*m at the switches)
+
+
+@pytest.mark.parametrize("actual", [0, 1, 2, 3])
+def test_the_realtime_weights_designed_for_one_step_track_any_latency_up_to_three(actual):
+    # In realtime the delay jitters between steps. DEFAULT_Q designed for 1 step saturates when the
+    # commands land on the same step or 2 late; REALTIME_Q with delay_steps = 1 measured 1.40e-3 rad
+    # worst-axis RMS and 0.41 N*m peak at every actual delay 0..3 (target 2e-3 rad).
+    servo = LqrServo(P, DT, REALTIME_Q, delay_steps=1)
+    r = simulate(servo, paper_reference(), PLANS["switching"], 3.5, delay_steps=actual)
+    assert metrics(r).rms_error.max() <= 2e-3 and np.abs(r.u).max() < 0.5
+    if actual in (0, 2):
+        with np.errstate(all="ignore"):
+            stiff = simulate(LqrServo(P, DT, delay_steps=1), paper_reference(), PLANS["switching"], 3.5,
+                             delay_steps=actual)
+        assert np.abs(stiff.u).max() == P.torque_limit
 
 
 def test_one_step_of_delay_is_tracked_by_the_delay_aware_servo():

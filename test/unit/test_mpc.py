@@ -2,11 +2,12 @@
 
 Measured in simulate() (the lockstep graph's step order), worst axis, default settings:
 
-    paper-bits7 / paper-switching (0 -> 10 deg in 3 s, 3.5 s)   RMS 2.1e-9 / 2.2e-9 deg   (CTC 9.8e-6)
-    deflection-bits7 / -switching                                RMS 6.6e-7 / 4.3e-7 deg
-    saturation-bits7 (0 -> 90 deg in 65 ms, 1 s)                 RMS 0.070 deg, CTC 0.489 deg
-    underactuated, load joint, bits7 / switching                 RMS 1.7e-5 / 2.1e-4 deg
-    commands 2 steps late: delay-aware 2.9e-8 rad, delay-unaware 2.4e-2 rad (35 N*m)
+    paper-bits7 / paper-switching (0 -> 10 deg in 3 s, 3.5 s)   RMS 1.3e-8 / 1.2e-8 deg   (CTC 9.8e-6)
+    deflection-bits7 / -switching                                RMS 4.7e-6 / 3.6e-6 deg
+    saturation-bits7 (0 -> 90 deg in 65 ms, 1 s)                 RMS 0.086 deg, CTC 0.489 deg
+    underactuated, load joint, bits7 / switching                 RMS 6.5e-5 / 7.2e-4 deg
+    commands 1 / 2 steps late, delay-aware                       RMS 2.6e-8 / 5.7e-8 rad
+    commands 3 steps late, delay-unaware                         RMS 3.9e-2 rad (35 N*m: unstable)
 """
 import math
 
@@ -51,7 +52,7 @@ def test_holder_fills_the_preview_of_the_next_steps_only_when_asked():
 # -- tracking --------------------------------------------------------------------------------------
 @pytest.mark.parametrize("plan", PLANS)
 def test_mpc_tracks_the_papers_cubic_within_the_target(plan):
-    # Target 1e-5 deg worst-axis RMS (issue 15); measured 2e-9 deg: the plan is the exact ZOH model's,
+    # Target 1e-5 deg worst-axis RMS (issue 15); measured 1.3e-8 deg: the plan is the exact ZOH model's,
     # the preview makes it feedforward, and OSQP's 1e-5 tolerance is what is left.
     mpc = MpcController(P, DT)
     r = simulate(mpc, paper_reference(), PLANS[plan], 3.5)
@@ -62,7 +63,7 @@ def test_mpc_tracks_the_papers_cubic_within_the_target(plan):
 @pytest.mark.parametrize("plan", PLANS)
 def test_mpc_tracks_the_loaded_springs_through_the_switches(plan):
     # deflection-*: 17.5 N*m of spring preload at bits 7; the rest deflections after a switch are a
-    # shift of the motor angle in the model, so the switch costs nothing. Measured <= 6.6e-7 deg.
+    # shift of the motor angle in the model, so the switch costs nothing. Measured <= 4.7e-6 deg.
     r = simulate(MpcController(P, DT), paper_reference(load_angle=math.radians(5.0)), PLANS[plan], 3.5)
     assert np.degrees(metrics(r).rms_error).max() < 1e-5
 
@@ -74,13 +75,14 @@ def test_at_the_limit_mpc_stays_within_it_and_tracks_closer_than_ctc():
     assert np.abs(r_mpc.u).max() == pytest.approx(P.torque_limit)  # the limit binds ...
     assert np.abs(r_mpc.u).max() <= P.torque_limit                  # ... and is never passed
     rms_mpc, rms_ctc = metrics(r_mpc).rms_error.max(), metrics(r_ctc).rms_error.max()
-    assert rms_mpc < 0.3 * rms_ctc, (np.degrees(rms_mpc), np.degrees(rms_ctc))  # measured 0.14x
+    assert rms_mpc < 0.3 * rms_ctc, (np.degrees(rms_mpc), np.degrees(rms_ctc))  # measured 0.18x
     assert mpc.fallbacks == 0
 
 
 @pytest.mark.parametrize("plan", PLANS)
 def test_underactuated_mpc_tracks_the_load_with_t_in_alone(plan):
-    # Measured 1.7e-5 / 2.1e-4 deg (CTC on the flat output 4.3e-4 / 1.4e-3, LQR 0.10 / 0.11); bound 5x.
+    # Measured 6.5e-5 / 7.2e-4 deg (CTC on the flat output 4.3e-4 / 1.4e-3, LQR 0.10 / 0.11). The
+    # simulation is deterministic; the bounds (1.5x, 1.4x) leave room for rounding and solver order.
     r = simulate(MpcController(P, DT, underactuated=True), paper_reference(), PLANS[plan], 3.5)
     assert np.all(r.u[:, 1] == 0.0)
     assert np.degrees(metrics(r).rms_error[1]) < (1e-4 if plan == "bits7" else 1e-3)
@@ -94,15 +96,16 @@ def test_underactuated_at_bits_0_warns_once_holds_zero_and_recovers():
     assert np.all(r.u[:500] == 0.0) and np.degrees(abs(r.error[-1, 1])) < 0.01
 
 
-@pytest.mark.parametrize("d", [1, 2])
+@pytest.mark.parametrize("d", [1, 2, 3])
 def test_delay_aware_mpc_tracks_commands_that_land_late(d):
-    # Measured 1.3e-8 / 2.9e-8 rad; the delay-unaware plan goes unstable at d = 2 (2.4e-2 rad, 35 N*m).
+    # Measured 2.6e-8 / 5.7e-8 / 9.4e-8 rad. The delay-unaware plan tolerates 2 steps (8.9e-8 rad)
+    # and goes unstable at 3 (3.9e-2 rad, 35 N*m).
     r = simulate(MpcController(P, DT, delay_steps=d), paper_reference(), PLANS["switching"], 3.5, delay_steps=d)
     assert metrics(r).rms_error.max() < 1e-6
-    if d == 2:
+    if d == 3:
         with np.errstate(all="ignore"):
             late = simulate(MpcController(P, DT), paper_reference(), PLANS["switching"], 3.5, delay_steps=d)
-        assert metrics(late).rms_error.max() > 1e-3
+        assert metrics(late).rms_error.max() > 1e-3 and np.abs(late.u).max() == P.torque_limit
 
 
 def test_a_solve_that_fails_falls_back_to_the_shifted_plan_within_the_limit():

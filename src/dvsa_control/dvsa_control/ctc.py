@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike
 
 from .controller import Clutch
 from .errors import GainError
+from .plant_status import NOMINAL, PlantStatus
 from .trajectory import Reference
 
 DEFAULT_KP = (2500.0, 2500.0)
@@ -89,7 +90,10 @@ class ComputedTorque:
         """N K_eq(bits) [N*m/rad]."""
         return self.params.gear_ratio * model.k_eq(bits, self.params.k0)
 
-    def update(self, t: float, q: np.ndarray, ref: Reference, clutch: Clutch) -> np.ndarray:
+    def update(self, t: float, q: np.ndarray, ref: Reference, clutch: Clutch,
+               status: PlantStatus = NOMINAL) -> np.ndarray:
+        """Torques [T_in, T_ext] [N*m], saturated; ``status`` is accepted for the common interface
+        (no integrator, nothing to freeze)."""
         q = np.asarray(q, dtype=float)
         theta, omega = q[[0, 2]], q[[1, 3]]
         nk = self.stiffness(clutch.bits)

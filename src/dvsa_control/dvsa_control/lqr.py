@@ -26,9 +26,9 @@ or a joint clamped (:class:`~dvsa_control.plant_status.PlantStatus`), and while 
 saturated in the direction the integration would push it (conditional integration). After a gap
 (a stamp more than ``max_gap_steps`` after the previous one, or the first state after such a
 freeze) the servo re-enters as it joins: ``xi`` is re-seeded so the command continues from the
-torque the plant applies (zero after the watchdog), and the position error the gap left is taken out of the integrator's
-reference and handed back along a cubic over ``reentry_time``, so the servo
-catches up with the torque a smooth move needs instead of the one its gains would give to a step.
+torque the plant applies (zero after the watchdog), and the position error the gap left is taken
+out of the integrator's reference and handed back along a cubic over ``reentry_time``, so the
+servo catches up with the torque a smooth move needs instead of the one its gains give a step.
 """
 from __future__ import annotations
 
@@ -61,6 +61,12 @@ cubic needs < 0.4 N*m, far from the 35 N*m limit.
 """
 DEFAULT_R = (1.0, 1.0)
 """Diagonal of R over [T_in, T_ext] [1/(N*m)^2]."""
+REALTIME_Q = (1.0e5, 10.0, 1.0e5, 10.0, 1.0e9, 1.0e9)
+"""Q for a realtime graph, with ``delay_steps = 1``: the command lands 0-3 steps after its state
+(latency jitter), and DEFAULT_Q's fast poles (~450 rad/s) then saturate at a single step of
+mismatch. A tenth of the weights puts the integrator pole at ~100 rad/s still; measured on the
+paper's reference with bits 2 -> 5 -> 7: worst-axis RMS 1.40e-3 rad and peak 0.41 N*m for actual
+delays of 0, 1, 2 and 3 steps alike (DEFAULT_Q with delay_steps 1: 35 N*m at 0 and 2)."""
 DEFAULT_MAX_GAP_STEPS = 5
 """A stamp more than this many steps after the previous one is a gap (re-entry), not a skipped state.
 Below it the integrator takes the missed steps' worth of error in one go."""

@@ -50,9 +50,13 @@ from .trajectory import Reference
 DEFAULT_HORIZON = 20
 """Steps of the plan (20 ms at 1 kHz): beyond the servo's 1/100 s time constant, and small enough
 that update + solve stays near 0.1 ms (the realtime budget is ~0.2 ms of the 1 ms step)."""
-DEFAULT_Q = (1.0e6, 10.0, 1.0e6, 10.0)
-"""Diagonal of Q over the errors of [theta_m, theta_m', theta_L, theta_L'] [1/rad^2, s^2/rad^2]:
-as the LQR's (1 mrad priced like 1 N*m). Underactuated the motor entries are set to zero."""
+DEFAULT_Q = (1.0e5, 10.0, 1.0e5, 10.0)
+"""Diagonal of Q over the errors of [theta_m, theta_m', theta_L, theta_L'] [1/rad^2, s^2/rad^2]
+(underactuated the motor entries are set to zero). With the preview's feedforward the weights
+hardly move the lockstep error (paper reference: 1.1e-8 deg here, 2e-9 deg at the LQR's 1e6);
+they set how hard the plan reacts to a surprise. 1e5 keeps it stable when the commands land up
+to 2 steps later than designed for (realtime latency; 1e6 saturates at 2) and costs little at the
+torque limit (saturation-*: 0.086 deg vs 0.070 deg at 1e6, CTC 0.49 deg)."""
 DEFAULT_R = (1.0, 1.0)
 """Diagonal of R over [T_in, T_ext] deviations from the reference's torque [1/(N*m)^2]."""
 DEFAULT_EPS = 1e-5
