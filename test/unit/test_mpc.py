@@ -149,6 +149,8 @@ def test_mpc_implements_the_controller_protocol_through_make_controller():
     (dict(r_weight=[1.0, 0.0]), WeightError, "R must be positive definite"),
     (dict(horizon=0), DesignError, "horizon must be an integer >= 1"),
     (dict(delay_steps=-1), DesignError, "delay_steps must be an integer >= 0"),
+    (dict(eps=0.0), DesignError, "eps must be > 0"),
+    (dict(max_iter=0), DesignError, "max_iter must be an integer >= 1"),
 ])
 def test_invalid_settings_are_refused(kwargs, error, words):
     with pytest.raises(error, match=words):

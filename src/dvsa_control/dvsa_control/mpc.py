@@ -144,6 +144,10 @@ class MpcController:
             raise DesignError(f"MPC horizon must be an integer >= 1 step, got {horizon!r}")
         if int(delay_steps) != delay_steps or delay_steps < 0:
             raise DesignError(f"MPC delay_steps must be an integer >= 0, got {delay_steps!r}")
+        if not (np.isfinite(eps) and eps > 0):
+            raise DesignError(f"MPC eps must be > 0, got {eps!r}")
+        if int(max_iter) != max_iter or max_iter < 1:
+            raise DesignError(f"MPC max_iter must be an integer >= 1, got {max_iter!r}")
         self.params, self.dt, self.underactuated = params, float(dt), bool(underactuated)
         self.horizon, self.delay_steps = int(horizon), int(delay_steps)
         self.preview_steps = self.horizon + self.delay_steps
