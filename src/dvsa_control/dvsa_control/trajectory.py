@@ -194,16 +194,22 @@ class CubicTrajectory:
         The same values as :meth:`sample` at each time (to rounding), evaluated in one pass.
         """
         t = t0 + dt * np.arange(n)
-        if not self.coeffs:
-            return np.tile(self.positions[0], (n, 1)), np.zeros((n, 2))
-        seg = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.coeffs) - 1)
-        a = self._stacked[seg]  # (n, 4, 2)
-        s = (t - self.times[seg])[:, None]
-        pos = a[:, 0] + s * (a[:, 1] + s * (a[:, 2] + s * a[:, 3]))
-        vel = a[:, 1] + s * (2 * a[:, 2] + 3 * s * a[:, 3])
-        before, after = t <= self.times[0], t >= self.times[-1]
-        pos[before], pos[after] = self.positions[0], self.positions[-1]
-        vel[before | after] = 0.0
+        first, last = self.times[0], self.times[-1]
+        if not self.coeffs or t[-1] <= first or t[0] >= last:  # all of it at rest on one end
+            return np.tile(self.positions[0] if t[0] < last else self.positions[-1], (n, 1)), np.zeros((n, 2))
+        lo = int(np.searchsorted(self.times, t[0], side="right")) - 1
+        if t[0] > first and t[-1] < self.times[lo + 1]:  # inside one segment: the common case, cheap
+            a, s = self.coeffs[lo], (t - self.times[lo])[:, None]
+        else:
+            seg = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.coeffs) - 1)
+            a = np.moveaxis(self._stacked[seg], 1, 0)  # (4, n, 2)
+            s = (t - self.times[seg])[:, None]
+        pos = a[0] + s * (a[1] + s * (a[2] + s * a[3]))
+        vel = a[1] + s * (2 * a[2] + 3 * s * a[3])
+        if t[0] <= first or t[-1] >= last:
+            before, after = t <= first, t >= last
+            pos[before], pos[after] = self.positions[0], self.positions[-1]
+            vel[before | after] = 0.0
         return pos, vel
 
     def preview(self, t: float, n: int, dt: float) -> Preview:
