@@ -110,6 +110,22 @@ def test_reentry_continues_from_the_torque_the_plant_applies():
     assert u == pytest.approx([0.3, -0.2], abs=1e-9)
 
 
+def test_a_republished_state_after_a_gap_gets_the_same_answer():
+    servo = LqrServo(P, DT, delay_steps=1)
+    ref, clutch = Reference.hold([0.05, 0.05]), Clutch(7)
+    q = np.array([0.01, 0.0, 0.01, 0.0])
+    for k in range(10):
+        servo.update(k * DT, q, ref, clutch)
+    first = servo.update(0.5, q, ref, clutch)  # a 0.49 s gap: re-entry
+    again = servo.update(0.5, q, ref, clutch)  # the plant announces the same state again
+    assert np.array_equal(first, again) and servo.reentries == 2  # counted per answer, as states_received
+    nxt = servo.update(0.5 + DT, q, ref, clutch)
+    # Continuous: the re-entry cubic starts with zero slope, so one step on the command has not moved
+    # (measured 7e-14 N*m, the ~14 N*m it holds against the 0.04 rad error); a second re-seed or a
+    # lost one would move it by the integrator's K_I dt e ~ 1 N*m.
+    assert np.abs(nxt - first).max() < 1e-6
+
+
 def test_a_clamped_joint_freezes_the_integrator():
     servo = LqrServo(P, DT)
     ref, clutch = Reference.hold([0.05, 0.05]), Clutch(7)

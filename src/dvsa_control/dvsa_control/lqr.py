@@ -299,6 +299,7 @@ class LqrServo:
         self._t_last: float | None = None
         self._pending = np.zeros(self.delay_steps * self._m)  # design inputs in flight, oldest first
         self._frozen = False                # the previous update saw the plant not applying our commands
+        self._tripped = False               # ... because its watchdog applied zero torque
         self._last_u = np.zeros(2)          # the previous command
         self._reentry: tuple[float, np.ndarray] | None = None  # (start [s], error handed back [rad])
         self._before: tuple = self._snapshot()
@@ -306,7 +307,8 @@ class LqrServo:
         self.frozen_steps = self.saturated_steps = self.reentries = 0
 
     def _snapshot(self) -> tuple:
-        return (self.xi, self._bits, self._pending, self._frozen, self._last_u, self._reentry)
+        return (self.xi, self._bits, self._pending, self._frozen, self._tripped, self._last_u, self._reentry,
+                self._t_last)
 
     def update(self, t: float, q: np.ndarray, ref: Reference, clutch: Clutch,
                status: PlantStatus = NOMINAL) -> np.ndarray:
@@ -317,10 +319,12 @@ class LqrServo:
         stands still, and the first state after it re-enters (module docstring).
         """
         if t == self._t_last:  # the same step again: answer it from the state it started with
-            self.xi, self._bits, self._pending, self._frozen, self._last_u, self._reentry = self._before
+            (self.xi, self._bits, self._pending, self._frozen, self._tripped, self._last_u, self._reentry,
+             self._t_last) = self._before
+        self._before = self._snapshot()
         steps = 1 if self._t_last is None else max(1, int(round((t - self._t_last) / self.dt)))
         gap = steps > self.max_gap_steps or (self._frozen and not status.frozen)
-        self._t_last, self._before = t, self._snapshot()
+        self._t_last = t
         q = np.asarray(q, dtype=float)
         g = self.gains[clutch.bits]
         if g is None:
@@ -381,7 +385,7 @@ class LqrServo:
         if d:
             design = out[:self._m] - (0.0 if self.underactuated else preload)
             self._pending = np.concatenate([self._pending[self._m:], design])
-        self._frozen, self._last_u = status.frozen, out
+        self._frozen, self._tripped, self._last_u = status.frozen, status.watchdog_tripped, out
         return out
 
     def _reenter(self, t: float, g: ServoGains, x: np.ndarray, preload: np.ndarray, status: PlantStatus,
@@ -390,7 +394,7 @@ class LqrServo:
         if status.applied is not None:
             u0 = np.asarray(status.applied, dtype=float)
         else:
-            u0 = np.zeros(2) if self._frozen else self._last_u
+            u0 = np.zeros(2) if self._tripped else self._last_u
         design = u0[:self._m] - (0.0 if self.underactuated else preload)
         if self.delay_steps:
             self._pending = np.tile(design, self.delay_steps)
