@@ -122,7 +122,7 @@ def test_a_republished_state_after_a_gap_gets_the_same_answer():
     nxt = servo.update(0.5 + DT, q, ref, clutch)
     # Continuous: the re-entry cubic starts with zero slope, so one step on the command has not moved
     # (measured 7e-14 N*m, the ~14 N*m it holds against the 0.04 rad error); a second re-seed or a
-    # lost one would move it by the integrator's K_I dt e ~ 1 N*m.
+    # lost one would let the integrator take K_I dt e at once (K_I ~ 7e4 N*m/(rad*s): ~3 N*m).
     assert np.abs(nxt - first).max() < 1e-6
 
 
