@@ -5,7 +5,7 @@ Measured in simulate() (the lockstep graph's step order), worst axis, default se
     paper-bits7 / paper-switching (0 -> 10 deg in 3 s, 3.5 s)   RMS 1.3e-8 / 1.2e-8 deg   (CTC 9.8e-6)
     deflection-bits7 / -switching                                RMS 4.7e-6 / 3.6e-6 deg
     saturation-bits7 (0 -> 90 deg in 65 ms, 1 s)                 RMS 0.086 deg, CTC 0.489 deg
-    underactuated, load joint, bits7 / switching                 RMS 6.5e-5 / 7.2e-4 deg
+    underactuated, load joint, bits7 / switching                 RMS 6.5e-5 / 1.4e-4 deg (deflection 3.2e-5 / 7.1e-5)
     commands 1 / 2 steps late, delay-aware                       RMS 2.6e-8 / 5.7e-8 rad
     commands 3 steps late, delay-unaware                         RMS 3.9e-2 rad (35 N*m: unstable)
 """
@@ -79,13 +79,17 @@ def test_at_the_limit_mpc_stays_within_it_and_tracks_closer_than_ctc():
     assert mpc.fallbacks == 0
 
 
+@pytest.mark.parametrize("load_deg", [10.0, 5.0], ids=["paper", "deflection"])
 @pytest.mark.parametrize("plan", PLANS)
-def test_underactuated_mpc_tracks_the_load_with_t_in_alone(plan):
-    # Measured 6.5e-5 / 7.2e-4 deg (CTC on the flat output 4.3e-4 / 1.4e-3, LQR 0.10 / 0.11). The
-    # simulation is deterministic; the bounds (1.5x, 1.4x) leave room for rounding and solver order.
-    r = simulate(MpcController(P, DT, underactuated=True), paper_reference(), PLANS[plan], 3.5)
+def test_underactuated_mpc_tracks_the_load_with_t_in_alone(plan, load_deg):
+    # Measured paper 6.5e-5 / 1.4e-4 deg, deflection 3.2e-5 / 7.1e-5 deg (CTC on the flat output
+    # 4.3e-4 / 1.4e-3, LQR 0.10 / 0.11 on the paper's). Bound 3e-4 deg: 2x the worst. A terminal cost
+    # that chased the motor's own reference (10 deg, the load's 5) left 0.39 deg at rest instead.
+    r = simulate(MpcController(P, DT, underactuated=True), paper_reference(load_angle=math.radians(load_deg)),
+                 PLANS[plan], 3.5)
     assert np.all(r.u[:, 1] == 0.0)
-    assert np.degrees(metrics(r).rms_error[1]) < (1e-4 if plan == "bits7" else 1e-3)
+    assert np.degrees(metrics(r).rms_error[1]) < 3e-4
+    assert np.degrees(abs(r.error[-1, 1])) < 1e-5  # at rest on the target
 
 
 def test_underactuated_at_bits_0_warns_once_holds_zero_and_recovers():

@@ -17,7 +17,8 @@ infinite-horizon (DARE) cost, so that unconstrained the plan is the LQR's. ``u_r
 least-squares input that carries the reference along the model, ``pinv(Bd) (x_ref,i+1 - Ad x_ref,i)``
 (fully actuated): R then prices the deviation from the torque the reference needs, not the torque
 itself, which would leave a tracking bias of about u / K (3e-3 deg at these weights). Underactuated
-(T_ext = 0, Q on theta_L only) the motor's reference is not given, so ``u_ref = 0`` there.
+(T_ext = 0, Q on theta_L only) the motor's reference is not given, so ``u_ref = 0`` there, and
+the motor's reference in the terminal cost is the relaxed spring's (``x_m = theta_L``).
 
 Only ``q`` of the QP changes from step to step (``P``, the box, its factorization stay), so each
 level is set up once in OSQP and each step is one ``update(q=...)`` and a warm-started ``solve()``.
@@ -239,7 +240,14 @@ class MpcController:
             rows[1:have + 1, 0::2] = ref.preview.positions[:have]
             rows[1:have + 1, 1::2] = ref.preview.velocities[:have]
         rows[have + 1:] = rows[have]  # no (or too short a) preview: hold the last sample known
-        rows[:, 0] -= shift
+        if self.underactuated:
+            # Q ignores the motor, but the terminal cost (the DARE's value function) does not: give it
+            # the motor state that goes with the load's, the relaxed spring (x_m = theta_L). The
+            # motor's dynamic lead, (I_L theta_L'' + B_L theta_L') / (N K_eq), is left out: on the paper's
+            # move at most 1.9e-4 rad (bits 2), and zero at rest, where a wrong motor reference would bias.
+            rows[:, 0], rows[:, 1] = rows[:, 2], rows[:, 3]
+        else:
+            rows[:, 0] -= shift
         return rows[self.delay_steps:]
 
     def update(self, t: float, q: np.ndarray, ref: Reference, clutch: Clutch,
