@@ -72,9 +72,10 @@ DEFAULT_MAX_GAP_STEPS = 5
 Below it the integrator takes the missed steps' worth of error in one go."""
 DEFAULT_REENTRY_TIME = 0.3
 """[s] The error a gap left is handed back to the servo along a cubic over this long. A 0.5 s stop
-in the middle of the paper's move leaves ~2.5 deg (44 mrad) behind; catching up along a cubic
-needs a peak acceleration 6 e / T^2 = 2.9 rad/s^2, about 0.07 N*m on the 0.025 kg*m^2 of both
-inertias, the size of what the move itself needs."""
+in the middle of the paper's move leaves ~1.9 deg (33 mrad) behind; catching up along a cubic
+needs a peak acceleration 6 e / T^2 = 2.2 rad/s^2, about 0.055 N*m on the 0.025 kg*m^2 of both
+inertias, the size of what the move itself needs (measured peak 0.12 N*m with the servo's own
+transients, against 35 N*m saturated without anti-windup)."""
 
 _C2 = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
 
