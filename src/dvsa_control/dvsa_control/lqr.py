@@ -333,6 +333,9 @@ class LqrServo:
                 self._warned = True
                 self.warn(f"bits {clutch.bits}: no spring engaged, T_in cannot move the load; holding zero torque")
             self._bits = clutch.bits
+            if self.delay_steps:
+                self._pending = np.concatenate([self._pending[self._m:], np.zeros(self._m)])
+            self._frozen, self._tripped, self._last_u = status.frozen, status.watchdog_tripped, np.zeros(2)
             return np.zeros(2)
         self._warned = False
         c = model.preload_torque(clutch.bits, clutch.phi, self.params)
@@ -376,7 +379,8 @@ class LqrServo:
         if status.frozen:
             self.frozen_steps += 1  # the plant is not applying our commands: its error is not ours to integrate
         else:
-            step = self.dt if steps == 1 else self.dt * steps
+            # Skipped states (a short stall) are integrated at once; after a gap the re-entry restarts it.
+            step = self.dt if steps == 1 or gap else self.dt * steps
             increment = step * (r - self._c2 @ q)
             pushing = np.sign(g.K_I @ increment) == np.sign(u[:self._m])
             if np.any((np.abs(u[:self._m]) > limit) & pushing):
