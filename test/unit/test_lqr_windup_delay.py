@@ -15,7 +15,7 @@ import pytest
 
 from dvsa_control.controller import Clutch, make_controller
 from dvsa_control.errors import DesignError
-from dvsa_control.lqr import DEFAULT_Q, DEFAULT_R, REALTIME_Q, LqrServo, augmented, design_lqr_servo
+from dvsa_control.lqr import DEFAULT_MAX_GAP_STEPS, DEFAULT_Q, DEFAULT_R, REALTIME_Q, LqrServo, augmented, design_lqr_servo
 from dvsa_control.plant_status import NOMINAL, PlantStatus
 from dvsa_control.simulate import metrics, simulate
 from dvsa_control.trajectory import CubicTrajectory, Reference, paper_reference
@@ -124,6 +124,16 @@ def test_a_republished_state_after_a_gap_gets_the_same_answer():
     # (measured 7e-14 N*m, the ~14 N*m it holds against the 0.04 rad error); a second re-seed or a
     # lost one would let the integrator take K_I dt e at once (K_I ~ 7e4 N*m/(rad*s): ~3 N*m).
     assert np.abs(nxt - first).max() < 1e-6
+
+
+def test_a_short_stall_integrates_the_skipped_steps_and_is_not_a_gap():
+    servo = LqrServo(P, DT)
+    ref, clutch = Reference.hold([0.1, 0.1]), Clutch(7)
+    servo.update(0.0, np.zeros(4), ref, clutch)
+    servo.update(3 * DT, np.zeros(4), ref, clutch)  # states 1 and 2 were skipped (answer the newest)
+    assert servo.xi == pytest.approx([4 * DT * 0.1] * 2, rel=1e-12) and servo.reentries == 0
+    servo.update(3 * DT + (DEFAULT_MAX_GAP_STEPS + 1) * DT, np.zeros(4), ref, clutch)
+    assert servo.reentries == 1
 
 
 def test_a_clamped_joint_freezes_the_integrator():
