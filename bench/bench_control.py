@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 
 try:
-    from dvsa_control.controller import make_controller
+    from dvsa_control.registry import make_controller
 except ImportError:  # a checkout without the packages installed
     root = Path(__file__).resolve().parents[1]
     sys.path[:0] = [str(root / "src" / "dvsa_sim"), str(root / "src" / "dvsa_control")]
-    from dvsa_control.controller import make_controller
+    from dvsa_control.registry import make_controller
 from dvsa_control.lqr import REALTIME_Q, LqrServo
 from dvsa_control.mpc import MpcController
 from dvsa_control.simulate import metrics, simulate

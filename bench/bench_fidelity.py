@@ -20,7 +20,7 @@ from _common import print_rows, write_json  # noqa: E402
 from dvsa_bringup import scenarios as scenario_file  # noqa: E402
 from dvsa_bringup.bag import read_run  # noqa: E402
 from dvsa_bringup.runner import run_scenario  # noqa: E402
-from dvsa_control.controller import make_controller  # noqa: E402
+from dvsa_control.registry import make_controller  # noqa: E402
 from dvsa_control.simulate import simulate  # noqa: E402
 from dvsa_control.trajectory import CubicTrajectory  # noqa: E402
 from dvsa_sim.actuator import Actuator  # noqa: E402

@@ -19,8 +19,16 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "controller = dvsa_control.controller_node:main",
             "lqr_controller = dvsa_control.controller_node:lqr_main",
             "ctc_controller = dvsa_control.controller_node:ctc_main",
+            "mpc_controller = dvsa_control.controller_node:mpc_main",
+        ],
+        # The built-in controllers register like any plugin (dvsa_control.registry).
+        "dvsa.controllers": [
+            "lqr = dvsa_control.lqr:LqrServo",
+            "ctc = dvsa_control.ctc:ComputedTorque",
+            "mpc = dvsa_control.mpc:MpcController",
         ],
     },
 )

@@ -13,6 +13,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>dvsa_interfaces</exec_depend>
   <exec_depend>dvsa_sim</exec_depend>
+  <exec_depend>dvsa_control</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <test_depend>python3-pytest</test_depend>

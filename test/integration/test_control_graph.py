@@ -19,7 +19,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from dvsa_control.controller import make_controller
+from dvsa_control.registry import make_controller
 from dvsa_control.controller_node import ControllerNode
 from dvsa_control.simulate import simulate
 from dvsa_control.trajectory import PAPER_ANGLE, paper_reference

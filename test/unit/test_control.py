@@ -14,7 +14,8 @@ import control
 import numpy as np
 import pytest
 
-from dvsa_control.controller import Clutch, Controller, make_controller
+from dvsa_control.controller import Clutch, Controller
+from dvsa_control.registry import make_controller
 from dvsa_control.ctc import ComputedTorque
 from dvsa_control.errors import DesignError, GainError, WeightError
 from dvsa_control.lqr import DEFAULT_Q, DEFAULT_R, LqrServo, design_lqr_servo

@@ -13,7 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from dvsa_control.controller import Clutch, make_controller
+from dvsa_control.controller import Clutch
+from dvsa_control.registry import make_controller
 from dvsa_control.errors import DesignError
 from dvsa_control.lqr import DEFAULT_MAX_GAP_STEPS, DEFAULT_Q, DEFAULT_R, REALTIME_Q, LqrServo, augmented, design_lqr_servo
 from dvsa_control.plant_status import NOMINAL, PlantStatus

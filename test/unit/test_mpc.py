@@ -14,7 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from dvsa_control.controller import Clutch, Controller, ReferenceHolder, make_controller
+from dvsa_control.controller import Clutch, Controller, ReferenceHolder
+from dvsa_control.registry import make_controller
 from dvsa_control.errors import DesignError, WeightError
 from dvsa_control.mpc import MpcController
 from dvsa_control.simulate import metrics, simulate

@@ -11,12 +11,14 @@ from typing import Sequence
 
 from dvsa_common import names
 from dvsa_common.rosutil import keep_dds_local
+from dvsa_control import registry
 
 from .graph import NodeDied, NodeLost, NodeStartError
-from .scenarios import CONTROLLERS, MODES, ScenarioError
+from .runner import controller_nodes
+from .scenarios import MODES, ScenarioError
 
 # Nodes that --external may name: started elsewhere (another host or namespace), waited for here.
-EXTERNAL_NODES = (names.PLANT, names.CLUTCH_MANAGER, names.RECORDER, names.LQR_CONTROLLER, names.CTC_CONTROLLER)
+EXTERNAL_NODES = (names.PLANT, names.CLUTCH_MANAGER, names.RECORDER, *controller_nodes())
 
 
 class UsageError(ValueError):
@@ -51,7 +53,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=Path, default=Path("runs"), help="folder for run outputs (default: ./runs)")
     sub = p.add_subparsers(dest="command", required=True)
     up = sub.add_parser("up", help="start plant, clutch_manager, a controller and the recorder until Ctrl-C")
-    up.add_argument("--controller", default="lqr", help=f"one of {', '.join(CONTROLLERS)}")
+    up.add_argument("--controller", default="lqr", help=f"a registered controller: {', '.join(registry.names())}")
     up.add_argument("--mode", default="realtime", help=f"one of {', '.join(MODES)}")
     up.add_argument("--params-file", type=Path, action="append", default=[],
                     help="extra ROS parameter file(s), e.g. the identifier's output")
@@ -114,8 +116,8 @@ def dispatch(args: argparse.Namespace) -> int:
     from . import runner, scenarios
 
     if args.command == "up":
-        if args.controller not in CONTROLLERS:
-            raise UsageError(f"unknown controller {args.controller!r}; valid: {', '.join(CONTROLLERS)}")
+        if args.controller not in registry.names():
+            raise UsageError(f"unknown controller {args.controller!r}; registered: {', '.join(registry.names())}")
         if args.mode not in MODES:
             raise UsageError(f"unknown mode {args.mode!r}; valid: {', '.join(MODES)}")
         external = check_external(args.external, args.controller, "up")

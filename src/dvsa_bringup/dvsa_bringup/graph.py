@@ -158,8 +158,8 @@ class Graph:
         self.nodes: dict[str, NodeProcess] = {}
 
     def start(self, name: str, exe: str, params: dict[str, Any] | None = None,
-              params_files: Sequence[Path] = ()) -> NodeProcess:
-        cmd = [executable(exe), "--ros-args"]
+              params_files: Sequence[Path] = (), ros_args: Sequence[str] = ()) -> NodeProcess:
+        cmd = [executable(exe), "--ros-args", *ros_args]
         for f in params_files:
             cmd += ["--params-file", str(f)]
         for key, value in (params or {}).items():

@@ -10,13 +10,31 @@ from typing import Any, Callable, Collection, Sequence
 from dvsa_common import names
 from dvsa_common.config import default_parameter_file
 
-from .graph import Graph, NodeStartError
+from dvsa_control import registry
+
+from .graph import Graph, NodeStartError, executable
 from .scenarios import Scenario
 from .supervisor import Supervisor, wall_bound
 
-CONTROLLER_EXE = {"lqr": names.LQR_CONTROLLER, "ctc": names.CTC_CONTROLLER}
+def controller_nodes() -> tuple[str, ...]:
+    """The node names of every registered controller (``<kind>_controller``)."""
+    return tuple(registry.node_name(k) for k in registry.names())
+
+
+def start_controller(graph: Graph, kind: str, params: dict[str, Any], params_files: Sequence[Path]) -> str:
+    """Start the controller of ``kind``: its own executable if it has one, else the generic ``controller``."""
+    node = registry.node_name(kind)
+    try:
+        executable(node)
+    except NodeStartError:  # a plugin: the generic node, named as the built-ins are
+        graph.start(node, "controller", {"kind": kind, **params}, params_files, ("-r", f"__node:={node}"))
+    else:
+        graph.start(node, node, params, params_files)
+    return node
+
+
 # Stop order: whoever commands first, the recorder last so it keeps every message.
-STOP_ORDER = (("identifier", "lqr_controller", "ctc_controller"), ("clutch_manager", "plant"), ("recorder",))
+STOP_ORDER = (("identifier", *controller_nodes()), ("clutch_manager", "plant"), ("recorder",))
 
 
 @dataclass
@@ -88,7 +106,7 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
     if "recorder" in external:
         raise ValueError("run_scenario records its own bag: the recorder cannot be external")
     bag = run_dir / "bag"
-    ctrl = CONTROLLER_EXE[scenario.controller]
+    ctrl = registry.node_name(scenario.controller)
     with Graph(run_dir / "logs", network) as graph, Supervisor(graph, external) as sup:
         start_base(graph, sup, scenario.mode, scenario.bits, bag, params_files, external=external)
         if scenario.mode != "lockstep":
@@ -100,9 +118,8 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
         files = [default_parameter_file(), *params_files]
         if ctrl not in external:
             # min_subscribers: answer only once plant and recorder both hear the commands.
-            graph.start(ctrl, ctrl, {"min_subscribers": 2, "require_reference": True, **scenario.extra_parameters,
-                                     **sim_params(scenario.mode)},
-                        files)
+            start_controller(graph, scenario.controller, {"min_subscribers": 2, "require_reference": True,
+                                                          **scenario.extra_parameters, **sim_params(scenario.mode)}, files)
         else:
             sup.wait_nodes([ctrl])
             check_external(sup, [ctrl], scenario.mode)
@@ -154,11 +171,12 @@ def run_up(controller: str, mode: str, run_dir: Path, params_files: Sequence[Pat
     try:
         with Graph(run_dir / "logs", network) as graph, Supervisor(graph, external) as sup:
             start_base(graph, sup, mode, 0, bag, params_files, external=external)
-            ctrl = CONTROLLER_EXE[controller]
+            ctrl = registry.node_name(controller)
             if ctrl not in external:
                 # Commands start once plant and recorder both hear them, so the bag has them all.
                 listeners = {"min_subscribers": 1 if "recorder" in external else 2}
-                graph.start(ctrl, ctrl, {**listeners, **sim_params(mode)}, [default_parameter_file(), *params_files])
+                start_controller(graph, controller, {**listeners, **sim_params(mode)},
+                                 [default_parameter_file(), *params_files])
             sup.wait_nodes([ctrl])
             if ctrl in external:
                 check_external(sup, [ctrl], mode)

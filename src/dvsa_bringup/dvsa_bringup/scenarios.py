@@ -11,9 +11,9 @@ import yaml
 from dvsa_sim.clutch import validate_schedule
 from dvsa_common.config import config_dir
 from dvsa_sim.errors import DvsaInputError
+from dvsa_control import registry
 from dvsa_sim.model import JOINTS, check_bits
 
-CONTROLLERS = ("lqr", "ctc", "mpc")
 MODES = ("lockstep", "realtime")
 
 
@@ -115,8 +115,8 @@ def _scenario(name: str, body: Any, defaults: dict, where: str) -> Scenario:
             raise ScenarioError(f"{at(key)}: unknown key; valid keys: {', '.join(sorted(allowed))}")
     merged = {**defaults, **body}
     controller = merged.get("controller")
-    if controller not in CONTROLLERS:
-        raise ScenarioError(f"{at('controller')}: controller {controller!r}; valid: {', '.join(CONTROLLERS)}")
+    if controller not in registry.names():
+        raise ScenarioError(f"{at('controller')}: controller {controller!r}; registered: {', '.join(registry.names())}")
     mode = merged.get("mode", "lockstep")
     if mode not in MODES:
         raise ScenarioError(f"{at('mode')}: mode {mode!r}; valid: {', '.join(MODES)}")

@@ -1,22 +1,45 @@
-"""The one interface both controllers implement, and the plain values they take (pure, no ROS).
+"""The controller protocol every controller implements, built-in or a user's (pure, no ROS).
 
-A controller answers one plant state per step: ``update(t, q, ref, clutch) -> [T_in, T_ext]``
-with ``q = [theta_m, dtheta_m, theta_L, dtheta_L]`` [rad, rad/s]. The LQR servo
-(:mod:`dvsa_control.lqr`) and computed-torque control (:mod:`dvsa_control.ctc`) both implement
-:class:`Controller`, so one node class and one simulation loop drive either.
+A controller answers one plant state per step: ``update(t, q, ref, clutch, status) -> [T_in, T_ext]``
+with ``q = [theta_m, dtheta_m, theta_L, dtheta_L]`` [rad, rad/s]. Its class says which parameters
+it takes (:class:`Parameter`: name, default, description, range) and builds itself from them with
+``from_parameters``; :mod:`dvsa_control.registry` finds the classes by entry point
+(``dvsa.controllers``), so one node, one simulation and one report drive any of them.
+:class:`ControllerBase` gives the optional parts (``on_switch``, ``describe``, ``diagnostics``).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Protocol, runtime_checkable
+from typing import Any, Callable, ClassVar, Mapping, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from dvsa_sim import model
+from dvsa_sim.model import ActuatorParams
 from numpy.typing import ArrayLike
 
+from .plant_status import NOMINAL, PlantStatus
 from .trajectory import CubicTrajectory, Reference
 
-KINDS = ("lqr", "ctc", "mpc")
+
+@dataclass(frozen=True)
+class Parameter:
+    """One design parameter of a controller, declared as a node parameter by the generic node.
+
+    ``default`` is a number, a string, a bool or a sequence of numbers (``numbers=True``: a node
+    parameter that takes a number or a list). ``realtime_default``, if given, is the default when
+    the graph runs in realtime (e.g. a design for one step of computational delay).
+    """
+
+    name: str
+    default: Any
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    numbers: bool = False
+    realtime_default: Any = None
+
+    def default_for(self, realtime: bool) -> Any:
+        return self.realtime_default if realtime and self.realtime_default is not None else self.default
 
 
 @dataclass(frozen=True)
@@ -41,17 +64,61 @@ class Controller(Protocol):
 
     underactuated: bool
 
-    def update(self, t: float, q: np.ndarray, ref: Reference, clutch: Clutch) -> np.ndarray:
+    def update(self, t: float, q: np.ndarray, ref: Reference, clutch: Clutch,
+               status: PlantStatus = NOMINAL) -> np.ndarray:
         """Torques [T_in, T_ext] [N*m], saturated, answering state ``q`` at time ``t`` [s].
 
-        Calling it twice with the same ``t`` answers the new ``q`` without advancing any
-        internal state twice (a republished plant state).
+        ``status`` says whether the plant applies our commands (watchdog, clamps): an integrator
+        must not integrate while it does not. Calling it twice with the same ``t`` answers the new
+        ``q`` without advancing any internal state twice (a republished plant state).
         """
         ...
 
-    def reset(self) -> None:
-        """Forget internal state (the LQR integrator)."""
+    def on_switch(self, old: Clutch, new: Clutch, t: float) -> None:
+        """The clutches switched from ``old`` to ``new`` at ``t`` [s] (called before that step's update)."""
         ...
+
+    def reset(self) -> None:
+        """Forget internal state (integrators, warm starts)."""
+        ...
+
+
+# What a controller class must offer the registry: (name, what it is).
+REQUIRED = (("update", "method update(t, q, ref, clutch, status)"), ("reset", "method reset()"),
+            ("on_switch", "method on_switch(old, new, t)"),
+            ("from_parameters", "classmethod from_parameters(params, dt, values, *, underactuated, warn)"),
+            ("parameters", "class attribute parameters (a sequence of dvsa_control.controller.Parameter)"))
+
+
+class ControllerBase:
+    """Optional parts of the protocol with their defaults; subclass it or implement them yourself.
+
+    A subclass lists its ``parameters`` and implements ``update`` (and ``from_parameters`` if its
+    constructor is not ``cls(params, dt, underactuated=..., warn=..., **values)``).
+    """
+
+    parameters: ClassVar[Sequence[Parameter]] = ()
+    underactuated: bool = False
+    preview_steps: int = 0  # > 0: ``ref.preview`` carries that many steps of the reference
+
+    @classmethod
+    def from_parameters(cls, params: ActuatorParams, dt: float, values: Mapping[str, Any], *,
+                        underactuated: bool = False, warn: Callable[[str], None] | None = None) -> Any:
+        return cls(params, dt, underactuated=underactuated, warn=warn, **values)  # type: ignore[call-arg]
+
+    def on_switch(self, old: Clutch, new: Clutch, t: float) -> None:
+        """Nothing to do by default: the built-ins schedule their gains by ``clutch.bits`` in update."""
+
+    def reset(self) -> None:
+        """Nothing to forget by default."""
+
+    def describe(self) -> list[str]:
+        """Lines for the node's log at start (the design: gains, poles, horizon)."""
+        return []
+
+    def diagnostics(self) -> dict[str, object]:
+        """Counters for ``/diagnostics`` (e.g. integrator frozen steps, solver fallbacks)."""
+        return {}
 
 
 class ReferenceHolder:
@@ -87,27 +154,3 @@ class ReferenceHolder:
         if preview_steps > 0:
             ref = replace(ref, preview=self.trajectory.preview(t - self.start, preview_steps, dt))
         return ref
-
-
-def make_controller(kind: str, params: model.ActuatorParams, dt: float, *, underactuated: bool = False,
-                    q_weight: ArrayLike | None = None, r_weight: ArrayLike | None = None,
-                    kp: ArrayLike | None = None, kd: ArrayLike | None = None) -> Controller:
-    """Build the ``lqr`` or ``ctc`` controller with the given (or default) design parameters.
-
-    ``q_weight``/``r_weight`` are for the LQR, ``kp``/``kd`` for the CTC; the others are ignored.
-    """
-    if kind == "lqr":
-        from .lqr import DEFAULT_Q, DEFAULT_R, LqrServo
-
-        return LqrServo(params, dt, DEFAULT_Q if q_weight is None else q_weight,
-                        DEFAULT_R if r_weight is None else r_weight, underactuated=underactuated)
-    if kind == "ctc":
-        from .ctc import DEFAULT_KD, DEFAULT_KP, ComputedTorque
-
-        return ComputedTorque(params, DEFAULT_KP if kp is None else kp, DEFAULT_KD if kd is None else kd,
-                              dt, underactuated=underactuated)
-    if kind == "mpc":
-        from .mpc import MpcController
-
-        return MpcController(params, dt, underactuated=underactuated)
-    raise ValueError(f"controller kind must be one of {', '.join(KINDS)}, got {kind!r}")

@@ -1,51 +1,54 @@
-"""``lqr_controller`` / ``ctc_controller``: one node class driving either :class:`Controller`.
+"""``controller`` (and ``lqr_controller``, ``ctc_controller``, ``mpc_controller``): one node for any controller.
 
-Both have the same topics, so either drops in for the other (DESIGN.md). Every joint state is
-answered with a ``torque_command`` stamped with the joint state's stamp, and the sampled
-reference goes out on ``controller/desired`` (position theta_d [rad], velocity theta_d' [rad/s],
-effort = acceleration theta_d'' [rad/s^2]). Time is the joint state's stamp, never the node's
-clock, so lockstep runs are deterministic. Callbacks convert messages and call the pure core.
+The class comes from the registry (:mod:`dvsa_control.registry`, entry points ``dvsa.controllers``);
+its parameters are declared from its own :class:`~dvsa_control.controller.Parameter` list. All
+kinds have the same topics, so any drops in for another. Every joint state (the newest, when
+several queued up) is answered with a ``torque_command`` stamped with the joint state's stamp, and
+the sampled reference goes out on ``controller/desired`` (position theta_d [rad], velocity
+theta_d' [rad/s], effort = acceleration theta_d'' [rad/s^2]). Time is the joint state's stamp,
+never the node's clock, so lockstep runs are deterministic. Callbacks convert messages and call
+the pure core (:class:`~dvsa_control.loop.ControlLoop`).
 """
 from __future__ import annotations
 
 import time
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
-from dvsa_interfaces.msg import ActuatorState, ClutchState
 from diagnostic_msgs.msg import DiagnosticArray
 from dvsa_common import diagnostics, names, qos
+from dvsa_common.rosutil import declare, declare_dataclass, declare_numbers, run_node, take_newest, to_ns
+from dvsa_interfaces.msg import ActuatorState, ClutchState
 from dvsa_sim.clutch import plan_from_stamps
 from dvsa_sim.commands import order_by_joint
 from dvsa_sim.errors import DvsaInputError
 from dvsa_sim.model import JOINTS, ActuatorParams
-from dvsa_common.rosutil import declare, declare_dataclass, declare_numbers, run_node, take_newest, to_ns
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from .controller import KINDS, Clutch
-from .ctc import DEFAULT_KD, DEFAULT_KP, ComputedTorque, check_gains
+from . import registry
+from .controller import Clutch
 from .errors import TrajectoryError
 from .loop import ControlLoop, DuplicateFilter
-from .lqr import DEFAULT_Q, DEFAULT_R, LqrServo, weight_matrix
 from .trajectory import CubicTrajectory
-
-NODE_NAMES = {"lqr": names.LQR_CONTROLLER, "ctc": names.CTC_CONTROLLER}
 
 
 class ControllerNode(Node):
-    """The tracking controller node; ``kind`` is ``lqr`` or ``ctc``."""
+    """The tracking controller node of a registered ``kind``; None: the ``kind`` parameter chooses."""
 
-    def __init__(self, kind: str, **kwargs: Any) -> None:
-        if kind not in KINDS:
-            raise ValueError(f"controller kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    def __init__(self, kind: str | None = None, **kwargs: Any) -> None:
         kwargs.setdefault("namespace", names.NAMESPACE)
-        super().__init__(NODE_NAMES[kind], **kwargs)
-        self.kind = kind
+        super().__init__(registry.node_name(kind) if kind else "controller", **kwargs)
+        chosen = declare(self, "kind", kind or "lqr", "the registered controller this node runs (entry point "
+                         f"group {registry.GROUP}: {', '.join(registry.names())})")
+        if kind and chosen != kind:
+            raise ValueError(f"parameter 'kind': this is the {kind} controller's executable, got {chosen!r}; "
+                             f"run `controller --ros-args -p kind:={chosen}` instead")
+        self.kind = chosen
+        cls = registry.get(chosen)  # unknown: the error lists the registered ones
         params = declare_dataclass(self, ActuatorParams)
         self.dt = declare(self, "dt", 0.001, "controller period = plant step [s] (the LQR is designed for it)",
                           minimum=1e-5, maximum=0.1)
@@ -60,18 +63,12 @@ class ControllerNode(Node):
             "trajectory then starts on the step it names, not on whichever step the latched reference met)")
         underactuated = declare(self, "underactuated", False,
                                 "T_ext is not ours: command T_in only (T_ext = 0) and track theta_L")
-        warn = self.get_logger().warning
-        if kind == "lqr":
-            q_w = weight_matrix(declare_numbers(self, "Q", DEFAULT_Q, "LQR Q over [theta_m, theta_m', theta_L, "
-                                                "theta_L', xi_m, xi_L]: 6 diagonal or 36 row-major entries"), 6, "Q")
-            r_w = weight_matrix(declare_numbers(self, "R", DEFAULT_R, "LQR R over [T_in, T_ext] [1/(N*m)^2]: "
-                                                "2 diagonal or 4 row-major entries"), 2, "R")
-            self.controller: LqrServo | ComputedTorque = LqrServo(params, self.dt, q_w, r_w, underactuated, warn)
-        else:
-            kp, kd = check_gains(
-                declare_numbers(self, "kp", DEFAULT_KP, "CTC proportional gain [1/s^2]: scalar or [motor, load]"),
-                declare_numbers(self, "kd", DEFAULT_KD, "CTC derivative gain [1/s]: scalar or [motor, load]"))
-            self.controller = ComputedTorque(params, kp, kd, self.dt, underactuated, warn)
+        realtime = not self.get_parameter("use_sim_time").value
+        values = {p.name: declare_numbers(self, p.name, p.default_for(realtime), p.description) if p.numbers else
+                  declare(self, p.name, p.default_for(realtime), p.description, minimum=p.minimum, maximum=p.maximum)
+                  for p in cls.parameters}
+        self.controller = cls.from_parameters(params, self.dt, values, underactuated=underactuated,
+                                              warn=self.get_logger().warning)
         self.loop = ControlLoop(self.controller, self.dt, self.ramp_time, self.require_reference)
         self.refused_references = 0
         self.refused_clutch_states = 0
@@ -102,22 +99,13 @@ class ControllerNode(Node):
         log.info(f"{self.kind} controller, {mode}, dt {self.dt * 1e3:g} ms, limit {params.torque_limit:g} N*m, "
                  f"I_m {params.motor_inertia:g}, I_L {params.load_inertia:g}, B_m {params.motor_damping:g}, "
                  f"B_L {params.load_damping:g}, N {params.gear_ratio:g}, K0 {params.k0:g}")
-        c = self.controller
-        if isinstance(c, LqrServo):
-            for bits, g in c.gains.items():
-                if g is None:
-                    log.warning(f"bits {bits}: no gains ({c.unavailable[bits]})")
-                    continue
-                slowest = float(np.max(np.abs(g.poles)))
-                log.info(f"bits {bits}: K = {np.round(g.K, 3).tolist()}, K_I = {np.round(g.K_I, 1).tolist()}, "
-                         f"slowest pole |z| {slowest:.5f} ({np.log(slowest) / self.dt:.1f} 1/s)")
-        else:
-            log.info(f"kp = {c.kp.tolist()} 1/s^2, kd = {c.kd.tolist()} 1/s; K_hat = N K_eq(bits) [[1, -1], [-1, 1]], "
-                     f"N K_eq = {[round(c.stiffness(b), 3) for b in range(8)]} N*m/rad for bits 0..7")
+        for line in getattr(self.controller, "describe", lambda: [])():
+            log.info(line)
 
     # -- inputs ----------------------------------------------------------------------------------
     def _on_actuator_state(self, msg: ActuatorState) -> None:
-        self.loop.plant_clutch(to_ns(msg.header.stamp), Clutch(int(msg.bits), np.array(msg.engage_deflection, dtype=float)))
+        self.loop.plant_state(to_ns(msg.header.stamp), Clutch(int(msg.bits), np.array(msg.engage_deflection, dtype=float)),
+                              msg.watchdog_tripped, msg.motor_clamped, msg.load_clamped)
 
     def _on_clutch_state(self, msg: ClutchState) -> None:
         try:  # the plant refuses the same plans: one that reached the gain schedule could kill us
@@ -146,10 +134,11 @@ class ControllerNode(Node):
 
     def _publish_diagnostics(self) -> None:
         values = {"kind": self.kind, "states_received": self.states, "commands_sent": self.answered,
-                  "states_skipped": self.loop.skipped_states, "references_refused": self.refused_references, "bits": self.loop.clutch.bits if self.loop.clutch else -1}
+                  "states_skipped": self.loop.skipped_states, "references_refused": self.refused_references, "bits": self.loop.clutch.bits if self.loop.clutch else -1,
+                  **getattr(self.controller, "diagnostics", dict)()}
         level = diagnostics.OK if self.loop.clutch is not None else diagnostics.WARN
         message = "tracking" if self.loop.clutch is not None else "no actuator_state or clutch_state yet"
-        status = diagnostics.status(f"{names.NAMESPACE}/{NODE_NAMES[self.kind]}", level, message, values)
+        status = diagnostics.status(f"{names.NAMESPACE}/{self.get_name()}", level, message, values)
         self._diagnostics_pub.publish(diagnostics.array(self.get_clock().now().to_msg(), status))
 
     def _on_joint_state(self, msg: JointState) -> None:
@@ -165,7 +154,11 @@ class ControllerNode(Node):
             return
         stamp_ns = to_ns(msg.header.stamp)
         joining = self.loop.first_stamp_ns is None
-        answer = self.loop.answer(stamp_ns, np.array([pos[0], vel[0], pos[1], vel[1]]))
+        try:  # the plant's applied torques, where a controller re-entering after a gap starts from
+            applied = order_by_joint(msg.name, msg.effort, "joint_states effort")
+        except DvsaInputError:
+            applied = None
+        answer = self.loop.answer(stamp_ns, np.array([pos[0], vel[0], pos[1], vel[1]]), applied)
         if answer is None:
             return
         if self.loop.clutch is None:
@@ -185,9 +178,18 @@ class ControllerNode(Node):
         self._desired_pub.publish(d)
 
 
+def main(args: list[str] | None = None) -> int:
+    """``controller``: the kind comes from its ``kind`` parameter (``-p kind:=NAME``)."""
+    return run_node(ControllerNode, args)
+
+
 def lqr_main(args: list[str] | None = None) -> int:
     return run_node(lambda: ControllerNode("lqr"), args)
 
 
 def ctc_main(args: list[str] | None = None) -> int:
     return run_node(lambda: ControllerNode("ctc"), args)
+
+
+def mpc_main(args: list[str] | None = None) -> int:
+    return run_node(lambda: ControllerNode("mpc"), args)

@@ -30,7 +30,7 @@ from dvsa_sim import model
 from dvsa_sim.model import ActuatorParams
 from numpy.typing import ArrayLike
 
-from .controller import Clutch
+from .controller import Clutch, ControllerBase, Parameter
 from .errors import GainError
 from .plant_status import NOMINAL, PlantStatus
 from .trajectory import Reference
@@ -57,7 +57,7 @@ def check_gains(kp: ArrayLike, kd: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     return out[0], out[1]
 
 
-class ComputedTorque:
+class ComputedTorque(ControllerBase):
     """Computed-torque tracking of eqs. 25-27 with the estimated M_hat, B_hat from ``params``.
 
     Stateless: ``reset`` does nothing; K_hat and the preload follow ``clutch`` at every step.
@@ -68,6 +68,21 @@ class ComputedTorque:
     motor's commanded damping I_m kd (0.5 N*m*s/rad): eq. 28 would be off by 11 % of the initial
     error instead of 0.9 %. ``dt = 0`` gives the paper's continuous law unchanged.
     """
+
+    parameters = (
+        Parameter("kp", DEFAULT_KP, "CTC proportional gain [1/s^2]: scalar or [motor, load]", numbers=True),
+        Parameter("kd", DEFAULT_KD, "CTC derivative gain [1/s]: scalar or [motor, load]", numbers=True),
+    )
+
+    @classmethod
+    def from_parameters(cls, params: ActuatorParams, dt: float, values, *, underactuated: bool = False,
+                        warn: Callable[[str], None] | None = None) -> "ComputedTorque":
+        kp, kd = check_gains(values["kp"], values["kd"])
+        return cls(params, kp, kd, dt, underactuated, warn)
+
+    def describe(self) -> list[str]:
+        return [f"kp = {self.kp.tolist()} 1/s^2, kd = {self.kd.tolist()} 1/s; K_hat = N K_eq(bits) [[1, -1], [-1, 1]], "
+                f"N K_eq = {[round(self.stiffness(b), 3) for b in range(8)]} N*m/rad for bits 0..7"]
 
     def __init__(self, params: ActuatorParams, kp: ArrayLike = DEFAULT_KP, kd: ArrayLike = DEFAULT_KD,
                  dt: float = 1e-3, underactuated: bool = False, warn: Callable[[str], None] | None = None) -> None:

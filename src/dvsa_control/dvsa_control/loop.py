@@ -13,6 +13,7 @@ import numpy as np
 from dvsa_sim.clutch import ClutchPlan
 
 from .controller import Clutch, Controller, ReferenceHolder
+from .plant_status import PlantStatus
 from .trajectory import CubicTrajectory, Reference
 
 
@@ -48,6 +49,8 @@ class ControlLoop:
         self.plan: ClutchPlan | None = None
         self.clutch: Clutch | None = None  # the clutches used for the latest answer
         self._plant_clutch: tuple[int, Clutch] | None = None  # (stamp ns, clutch) of the latest actuator_state
+        self._status = PlantStatus()  # watchdog and clamps of the latest actuator_state
+        self.preview_steps = int(getattr(controller, "preview_steps", 0) or 0)
         self.first_stamp_ns: int | None = None
         self.latest_ns: int | None = None  # stamp of the newest state answered
         self.skipped_states = 0  # states never answered because a newer one was there first
@@ -60,9 +63,12 @@ class ControlLoop:
     def set_plan(self, plan: ClutchPlan) -> None:
         self.plan = plan
 
-    def plant_clutch(self, stamp_ns: int, clutch: Clutch) -> None:
-        """The plant's own clutches at ``stamp_ns`` (its actuator_state): they beat the plan."""
+    def plant_state(self, stamp_ns: int, clutch: Clutch, watchdog_tripped: bool = False,
+                    motor_clamped: bool = False, load_clamped: bool = False) -> None:
+        """The plant's actuator_state at ``stamp_ns``: its clutches beat the plan; its watchdog and
+        clamps tell an integrating controller when its commands are not being applied."""
         self._plant_clutch = (stamp_ns, clutch)
+        self._status = PlantStatus(watchdog_tripped, motor_clamped, load_clamped)
 
     @property
     def joined_running_plant(self) -> bool:
@@ -71,6 +77,7 @@ class ControlLoop:
     # -- the step -----------------------------------------------------------------------------------
     def clutch_at(self, stamp_ns: int, q: np.ndarray) -> Clutch | None:
         """The plant's clutches at this stamp: its actuator_state if of this stamp, else the plan (eq. 3)."""
+        old = self.clutch
         if self._plant_clutch is not None and self._plant_clutch[0] == stamp_ns:
             self.clutch = self._plant_clutch[1]
         elif self.plan is not None:
@@ -79,6 +86,8 @@ class ControlLoop:
             self.clutch = base if base.bits == bits else base.switched(bits, float(q[0] - q[2]))
         elif self._plant_clutch is not None:
             self.clutch = self._plant_clutch[1]
+        if old is not None and self.clutch is not None and old.bits != self.clutch.bits:
+            self.controller.on_switch(old, self.clutch, stamp_ns * 1e-9)
         return self.clutch
 
     def ramp(self, stamp_ns: int) -> float:
@@ -89,8 +98,11 @@ class ControlLoop:
             return 1.0
         return min(1.0, ((stamp_ns - self.first_stamp_ns) * 1e-9 + self.dt) / self.ramp_time)
 
-    def answer(self, stamp_ns: int, q: np.ndarray) -> Answer | None:
+    def answer(self, stamp_ns: int, q: np.ndarray, applied: np.ndarray | None = None) -> Answer | None:
         """Answer the state ``q`` = [theta_m, theta_m', theta_L, theta_L'] of ``stamp_ns``.
+
+        ``applied``: the torques the plant applies now (its joint_states effort), for a
+        controller re-entering after a gap.
 
         None when no answer is due yet (``require_reference`` and no reference). Without any
         clutch information the answer is zero torque (the caller says so).
@@ -101,11 +113,13 @@ class ControlLoop:
             self.skipped_states += max(0, round((stamp_ns - self.latest_ns) * 1e-9 / self.dt) - 1)
         self.latest_ns = stamp_ns if self.latest_ns is None else max(stamp_ns, self.latest_ns)
         t = stamp_ns * 1e-9
-        ref = self.holder.sample(t, q)
+        ref = self.holder.sample(t, q, self.preview_steps, self.dt)
         clutch = self.clutch_at(stamp_ns, q)
         if clutch is None:
             return Answer(np.zeros(2), ref)
-        return Answer(self.controller.update(t, q, ref, clutch) * self.ramp(stamp_ns), ref)
+        s = self._status
+        status = PlantStatus(s.watchdog_tripped, s.motor_clamped, s.load_clamped, applied)
+        return Answer(self.controller.update(t, q, ref, clutch, status) * self.ramp(stamp_ns), ref)
 
 
 class DuplicateFilter:

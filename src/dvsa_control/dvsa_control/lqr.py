@@ -43,7 +43,7 @@ from dvsa_sim import model
 from dvsa_sim.model import ActuatorParams
 from numpy.typing import ArrayLike
 
-from .controller import Clutch
+from .controller import Clutch, ControllerBase, Parameter
 from .errors import DesignError, WeightError
 from .plant_status import NOMINAL, PlantStatus
 from .trajectory import Reference
@@ -236,7 +236,7 @@ def design_lqr_servo(params: ActuatorParams, bits: int, q_weight: ArrayLike = DE
     return ServoGains(bits, k_hat[:, :4], -k_hat[:, 4:4 + p], poles, underactuated, k_hat[:, 4 + p:])
 
 
-class LqrServo:
+class LqrServo(ControllerBase):
     """The gain-scheduled type-one servo: the gains of all 8 bits levels, designed once.
 
     ``update`` uses the gains of the bits the plant has at this step and must be called once per
@@ -269,6 +269,42 @@ class LqrServo:
         Updates whose integration was skipped because the plant was not applying our commands,
         because the command was saturated, and how many times the servo re-entered (diagnostics).
     """
+
+    parameters = (
+        Parameter("Q", DEFAULT_Q, "LQR Q over [theta_m, theta_m', theta_L, theta_L', xi_m, xi_L]: 6 diagonal or "
+                  "36 row-major entries (realtime default: the weights that tolerate 0-3 steps of delay)",
+                  numbers=True, realtime_default=REALTIME_Q),
+        Parameter("R", DEFAULT_R, "LQR R over [T_in, T_ext] [1/(N*m)^2]: 2 diagonal or 4 row-major entries",
+                  numbers=True),
+        Parameter("delay_steps", 0, "steps from a state to the step its command applies from; the design "
+                  "accounts for them (0 in lockstep, 1 in realtime by default)", 0, 10, realtime_default=1),
+        Parameter("max_gap_steps", DEFAULT_MAX_GAP_STEPS, "a stamp more than this many steps after the previous "
+                  "one is a gap after which the servo re-enters smoothly", 1, 10000),
+        Parameter("reentry_time", DEFAULT_REENTRY_TIME, "[s] over how long the error a gap left is handed back "
+                  "to the integrator after a re-entry (0: at once)", 0.0, 10.0),
+    )
+
+    @classmethod
+    def from_parameters(cls, params: ActuatorParams, dt: float, values, *, underactuated: bool = False,
+                        warn: Callable[[str], None] | None = None) -> "LqrServo":
+        return cls(params, dt, weight_matrix(values["Q"], 6, "Q"), weight_matrix(values["R"], 2, "R"),
+                   underactuated, warn, delay_steps=int(values["delay_steps"]),
+                   max_gap_steps=int(values["max_gap_steps"]), reentry_time=float(values["reentry_time"]))
+
+    def describe(self) -> list[str]:
+        lines = []
+        for bits, g in self.gains.items():
+            if g is None:
+                lines.append(f"bits {bits}: no gains ({self.unavailable[bits]})")
+                continue
+            slowest = float(np.max(np.abs(g.poles)))
+            lines.append(f"bits {bits}: K = {np.round(g.K, 3).tolist()}, K_I = {np.round(g.K_I, 1).tolist()}, "
+                         f"slowest pole |z| {slowest:.5f} ({np.log(slowest) / self.dt:.1f} 1/s)")
+        return lines
+
+    def diagnostics(self) -> dict[str, object]:
+        return {"integrator_frozen_steps": self.frozen_steps, "saturated_steps": self.saturated_steps,
+                "reentries": self.reentries}
 
     def __init__(self, params: ActuatorParams, dt: float = 1e-3, q_weight: ArrayLike = DEFAULT_Q,
                  r_weight: ArrayLike = DEFAULT_R, underactuated: bool = False,

@@ -43,7 +43,7 @@ from dvsa_sim import model
 from dvsa_sim.model import ActuatorParams
 from numpy.typing import ArrayLike
 
-from .controller import Clutch
+from .controller import Clutch, ControllerBase, Parameter
 from .errors import DesignError, WeightError
 from .plant_status import NOMINAL, PlantStatus
 from .trajectory import Reference
@@ -100,7 +100,7 @@ def _diag(values: ArrayLike, n: int, name: str) -> np.ndarray:
     return arr
 
 
-class MpcController:
+class MpcController(ControllerBase):
     """Gain-scheduled linear MPC of both joints (or of theta_L with T_in alone) with hard torque limits.
 
     Parameters
@@ -134,6 +134,31 @@ class MpcController:
     solves, fallbacks : int
         QPs solved, and those not solved (the shifted previous plan was used).
     """
+
+    parameters = (
+        Parameter("horizon", DEFAULT_HORIZON, "plan length [steps]", 1, 100),
+        Parameter("Q", DEFAULT_Q, "MPC Q over the errors of [theta_m, theta_m', theta_L, theta_L'] "
+                  "[1/rad^2, s^2/rad^2]: 4 diagonal or 16 row-major entries", numbers=True),
+        Parameter("R", DEFAULT_R, "MPC R over [T_in, T_ext] deviations from the reference's torque "
+                  "[1/(N*m)^2]: 2 diagonal or 4 row-major entries", numbers=True),
+        Parameter("delay_steps", 0, "steps from a state to the step its command applies from; the plan "
+                  "accounts for them (0 in lockstep, 1 in realtime by default)", 0, 10, realtime_default=1),
+        Parameter("eps", DEFAULT_EPS, "OSQP absolute and relative tolerance", 1e-12, 1e-2),
+        Parameter("max_iter", DEFAULT_MAX_ITER, "OSQP iterations per step before the fallback", 1, 10000),
+    )
+
+    @classmethod
+    def from_parameters(cls, params: ActuatorParams, dt: float, values, *, underactuated: bool = False,
+                        warn: Callable[[str], None] | None = None) -> "MpcController":
+        return cls(params, dt, int(values["horizon"]), values["Q"], values["R"], underactuated,
+                   int(values["delay_steps"]), float(values["eps"]), int(values["max_iter"]), warn)
+
+    def describe(self) -> list[str]:
+        return [f"horizon {self.horizon} steps, delay {self.delay_steps} steps, OSQP eps {self.settings['eps_abs']:g}, "
+                f"max_iter {self.settings['max_iter']}; one prepared problem per bits level"]
+
+    def diagnostics(self) -> dict[str, object]:
+        return {"solves": self.solves, "solver_fallbacks": self.fallbacks}
 
     def __init__(self, params: ActuatorParams, dt: float = 1e-3, horizon: int = DEFAULT_HORIZON,
                  q_weight: ArrayLike = DEFAULT_Q, r_weight: ArrayLike = DEFAULT_R, underactuated: bool = False,

@@ -21,6 +21,7 @@ from typing import Any
 
 from dvsa_common import names, qos
 from dvsa_common.rosutil import declare, declare_dataclass, from_ns, run_node, to_ns
+from dvsa_control import registry
 from dvsa_interfaces.msg import ActuatorState, IdentificationResult
 from dvsa_sim.model import JOINTS, ActuatorParams, bits_label
 from rclpy.node import Node
@@ -159,7 +160,7 @@ class IdentifierNode(Node):
                      on_outcomes=self._publish_outcomes, warn=log.warning)
             if report.error is None:
                 report.output = write_results(report, self.method, self.output,
-                                              (names.LQR_CONTROLLER, names.CTC_CONTROLLER), log.warning)
+                                              controller_nodes(), log.warning)
             if report.error is not None:
                 log.error(report.error)
             elif report.output is not None:
@@ -213,6 +214,11 @@ class IdentifierNode(Node):
             else:
                 parts.append(f"{o.method} failed: {o.message}")
         log.info(f"{head}: " + " | ".join(parts))
+
+
+def controller_nodes() -> tuple[str, ...]:
+    """Every node the identified parameters are for: each registered controller's, and the generic one."""
+    return (*(registry.node_name(k) for k in registry.names()), "controller")
 
 
 def main(args: list[str] | None = None) -> int:
