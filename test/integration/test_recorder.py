@@ -284,7 +284,7 @@ def test_default_output_is_a_fresh_run_folder_and_names_cannot_escape_it(tmp_pat
     import datetime as dt
 
     from dvsa_bringup.errors import UnsafeNameError
-    from dvsa_bringup.recorder_node import resolve_output
+    from dvsa_bringup.runs import resolve_output
 
     now = dt.datetime(2026, 1, 2, 3, 4, 5, tzinfo=dt.timezone.utc)
     first = resolve_output("", str(tmp_path / "runs"), "lqr", now)

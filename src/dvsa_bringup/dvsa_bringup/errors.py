@@ -1,4 +1,4 @@
-"""Named exceptions of dvsa_bringup (recorder, bag reading, metrics): each message says what was wrong."""
+"""Named exceptions of dvsa_bringup (bags, run folders, metrics): each message says what was wrong."""
 
 
 class DvsaBringupError(Exception):
@@ -21,7 +21,19 @@ class OutputExistsError(BagError):
     """The recorder's output folder exists already: a bag is never overwritten."""
 
 
-class UnsafeNameError(BagError):
+class BagWriteError(BagError):
+    """A bag that could not be opened, written, flushed or closed (the message says which and why)."""
+
+
+class WriterOptionError(BagWriteError, ValueError):
+    """A bag writer option out of range (unknown storage, flush period not > 0)."""
+
+
+class RunFolderError(DvsaBringupError):
+    """A run folder that cannot be created: the runs folder is not writable, or no free name is left."""
+
+
+class UnsafeNameError(RunFolderError, BagError):
     """A run name or suffix that would leave the output folder (``..``, ``/``, a leading dot)."""
 
 

@@ -17,19 +17,15 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from .stamps import NS_PER_S, to_ns  # noqa: F401  (re-exported: the nodes import them from here)
+
 if TYPE_CHECKING:
     import numpy as np
-
-NS_PER_S = 1_000_000_000
 
 
 def keep_dds_local() -> None:
     """Keep DDS discovery on this host unless the user chose otherwise (DESIGN.md, Environment)."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-
-
-def to_ns(stamp: Time) -> int:
-    return stamp.sec * NS_PER_S + stamp.nanosec
 
 
 def from_ns(ns: int, msg: Time | None = None) -> Time:
