@@ -12,7 +12,7 @@ import pytest
 if importlib.util.find_spec("dvsa_bringup") is None:  # not pip-installed yet: use the source tree
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "src" / "dvsa_bringup"))
 
-from dvsa_bringup import metrics  # noqa: E402
+from dvsa_bringup import metrics, report  # noqa: E402
 from dvsa_bringup.errors import MetricsError  # noqa: E402
 
 DT = 1e-3
@@ -153,6 +153,6 @@ def test_power_is_the_absolute_product() -> None:
 
 
 def test_markdown_of_an_empty_summary_does_not_fail() -> None:
-    text = metrics.to_markdown({"bag": {"path": "x", "storage": "mcap", "truncated": True,
+    text = report.to_markdown({"bag": {"path": "x", "storage": "mcap", "truncated": True,
                                         "truncation_reasons": ["metadata.yaml missing"]}})
     assert "truncated" in text.lower() and "| energy [J] | – | – | – |" in text

@@ -1,6 +1,6 @@
 """Analyse a recorded run: metrics (``metrics.json``, ``metrics.md``) and figures like the paper's 4–11.
 
-``analyze(bag)`` reads the bag, computes :func:`dvsa_bringup.metrics.summarize`, and draws, as PNG:
+``analyze(bag)`` reads the bag, computes :func:`dvsa_bringup.summary.summarize`, and draws, as PNG:
 
 - ``response.png``: reference (desired) and response of θm (top) and θL (bottom) [deg];
 - ``inputs.png``: the input torques T_in and T_ext [N·m], applied and commanded, with the limit;
@@ -22,9 +22,13 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+from dvsa_ident.experiment import bits_label
 
 from .bag import Run, read_run
-from .metrics import summarize, switches, to_markdown
+from .errors import BagError
+from .metrics import align, switches
+from .report import to_markdown
+from .summary import summarize
 
 
 def default_out_dir(bag_folder: Path) -> Path:
@@ -32,9 +36,9 @@ def default_out_dir(bag_folder: Path) -> Path:
     return bag_folder.parent if bag_folder.name == "bag" else bag_folder.with_name(bag_folder.name + "-analysis")
 
 
-def bits_label(bits: int) -> str:
+def stiffness_label(bits: int) -> str:
     """``5`` -> ``"101 (5K0)"``: the clutch pattern (bit 2 first, as in the paper's Table 1) and K_eq."""
-    return f"{bits:03b} ({bits}K0)"
+    return f"{bits_label(bits)} ({bits}K0)"
 
 
 def _mark_switches(ax: Any, run: Run, label: bool) -> None:
@@ -46,11 +50,11 @@ def _mark_switches(ax: Any, run: Run, label: bool) -> None:
     style = {"xycoords": ("data", "axes fraction"), "xytext": (3, -11), "textcoords": "offset points",
              "fontsize": 7, "color": "0.25", "bbox": {"boxstyle": "square,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8}}
     if label:
-        ax.annotate(f"bits {bits_label(int(act.bits[0]))}", xy=(float(act.t[0]), 1.0), **style)
+        ax.annotate(f"bits {stiffness_label(int(act.bits[0]))}", xy=(float(act.t[0]), 1.0), **style)
     for s in switches(act.t, act.bits):
         ax.axvline(s.t, color="0.4", linestyle=":", linewidth=1.0)
         if label:
-            ax.annotate(f"→ {bits_label(s.new)}", xy=(s.t, 1.0), **style)
+            ax.annotate(f"→ {stiffness_label(s.new)}", xy=(s.t, 1.0), **style)
 
 
 def _title(run: Run, what: str) -> str:
@@ -111,8 +115,6 @@ def plot_error(run: Run, path: Path) -> Path | None:
     """Response minus desired [deg] at common stamps, both joints; None without a desired signal."""
     from matplotlib.figure import Figure
 
-    from .metrics import align
-
     js, des = run.joint_states, run.desired
     if not len(js) or not len(des):
         return None
@@ -148,7 +150,7 @@ def analyze(bag_path: str | Path, out_dir: str | Path | None = None, *, torque_l
 
     Returns
     -------
-    dict : :func:`~dvsa_bringup.metrics.summarize`'s dict plus ``files`` (what was written) and
+    dict : :func:`~dvsa_bringup.summary.summarize`'s dict plus ``files`` (what was written) and
         ``truncated`` (True when the recorder did not close the bag: the numbers cover what was saved).
     """
     run = read_run(bag_path)
@@ -181,8 +183,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--torque-limit", type=float, default=35.0, help="torque saturation [N*m]")
     parser.add_argument("--band", type=float, default=0.02, help="settling band, fraction of the move")
     args = parser.parse_args(argv)
-    from .errors import BagError
-
     try:
         summary = analyze(args.bag, args.out, torque_limit=args.torque_limit, band_fraction=args.band)
     except BagError as exc:

@@ -2,17 +2,21 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import threading
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Sequence
 
 from dvsa_common import names
 from dvsa_common.rosutil import keep_dds_local
 
+from . import runner, scenarios
+from .analysis import analyze
+from .errors import BagError, RunFolderError
 from .graph import NodeDied, NodeLost, NodeStartError
+from .paper import run_paper
+from .report import to_markdown
+from .runs import new_run_dir
 from .scenarios import CONTROLLERS, MODES, ScenarioError
 
 # Nodes that --external may name: started elsewhere (another host or namespace), waited for here.
@@ -21,29 +25,6 @@ EXTERNAL_NODES = (names.PLANT, names.CLUTCH_MANAGER, names.RECORDER, names.LQR_C
 
 class UsageError(ValueError):
     """Bad command-line input: the message says what is valid."""
-
-
-def new_run_dir(root: Path, name: str) -> Path:
-    """``root/<UTC timestamp>_<name>``, created fresh: an existing run is never overwritten."""
-    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in name).strip("._") or "run"
-    root = root.resolve()
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create output folder {root}: {exc.strerror}") from None
-    if not os.access(root, os.W_OK):
-        raise UsageError(f"output folder {root} is not writable")
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
-    for i in range(1000):
-        path = root / (f"{stamp}_{safe}" + (f"-{i}" if i else ""))
-        try:
-            path.mkdir()
-        except FileExistsError:
-            continue
-        if path.resolve().parent != root:
-            raise UsageError(f"run name {name!r} escapes the output folder")
-        return path
-    raise UsageError(f"could not find a free run folder under {root}")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -102,17 +83,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return dispatch(args)
-    except (UsageError, ScenarioError, NodeStartError, NodeDied, NodeLost) as exc:
+    except (UsageError, ScenarioError, RunFolderError, NodeStartError, NodeDied, NodeLost) as exc:
         print(f"dvsa {args.command}: error: {exc}", file=sys.stderr)
-        return 2 if isinstance(exc, (UsageError, ScenarioError)) else 1
+        return 2 if isinstance(exc, (UsageError, ScenarioError, RunFolderError)) else 1
     except KeyboardInterrupt:
         print(f"dvsa {args.command}: interrupted; every node was stopped", file=sys.stderr)
         return 130
 
 
 def dispatch(args: argparse.Namespace) -> int:
-    from . import runner, scenarios
-
     if args.command == "up":
         if args.controller not in CONTROLLERS:
             raise UsageError(f"unknown controller {args.controller!r}; valid: {', '.join(CONTROLLERS)}")
@@ -140,20 +119,13 @@ def dispatch(args: argparse.Namespace) -> int:
             return 130
         finally:
             restore()
-        from .analysis import analyze
-
         summary = analyze(result.bag, run_dir)
         print_summary(summary)
         print(f"bag: {result.bag}\nmetrics and figures: {run_dir}")
         return 0
     if args.command == "paper":
-        from .paper import run_paper
-
         return run_paper(args)
     if args.command == "analyze":
-        from .analysis import analyze
-        from .errors import BagError
-
         try:
             summary = analyze(args.bag, args.out)
         except BagError as exc:
@@ -170,8 +142,6 @@ def check_file(path: Path) -> Path:
 
 
 def print_summary(summary: dict) -> None:
-    from .metrics import to_markdown
-
     print(to_markdown(summary))
 
 

@@ -1,4 +1,7 @@
-"""Performance numbers of a run: arrays in, numbers out (pure NumPy; no ROS).
+"""Performance numbers of a run: arrays in, numbers out (pure NumPy; no ROS, no bag, no text).
+
+The run as a dict is :mod:`.summary`'s, its Markdown :mod:`.report`'s; power and energy are
+:mod:`dvsa_sim.power`'s (the rule the no-ROS simulation shares), with this module's errors.
 
 Conventions: times in seconds (any common origin), angles in rad, torques in N*m, velocities in
 rad/s; two-column arrays are [motor, load]. Errors are response minus desired. Integrals over
@@ -8,18 +11,16 @@ until the next one (zero-order hold, as the plant applies torques).
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
+from dvsa_sim import power as _power
+from dvsa_sim.errors import InvalidSignalError
+
 from .errors import MetricsError
-
-if TYPE_CHECKING:
-    from .bag import Run
-
-AXES = ("motor", "load")
-TORQUES = ("T_in", "T_ext")
 
 
 def _as_2d(x: Any, what: str) -> np.ndarray:
@@ -29,6 +30,15 @@ def _as_2d(x: Any, what: str) -> np.ndarray:
     if arr.ndim != 2:
         raise MetricsError(f"{what} must be 1-D or (n, k), got shape {arr.shape}")
     return arr
+
+
+@contextmanager
+def _metrics_error() -> Iterator[None]:
+    """dvsa_sim.power's InvalidSignalError as this module's MetricsError (same message)."""
+    try:
+        yield
+    except InvalidSignalError as exc:
+        raise MetricsError(str(exc)) from None
 
 
 def _check_time(t: Any, n: int, what: str) -> np.ndarray:
@@ -176,27 +186,20 @@ def saturation_time(t: Any, torque: Any, limit: float, eps: float = 1e-9) -> np.
 
 def power(torque: Any, velocity: Any) -> np.ndarray:
     """Mechanical power per axis |T_i * omega_i| [W] (paper, Table 4), same shape as the inputs."""
-    T, w = _as_2d(torque, "torque"), _as_2d(velocity, "velocity")
-    if T.shape != w.shape:
-        raise MetricsError(f"torque {T.shape} and velocity {w.shape} must have the same shape")
-    return np.abs(T * w)
+    with _metrics_error():
+        return _power.power(torque, velocity)
 
 
 def energy(t: Any, torque: Any, velocity: Any) -> np.ndarray:
-    """Energy per axis E_i = integral of |T_i * omega_i| dt [J] (trapezoid over the samples)."""
-    p = power(torque, velocity)
-    tt = _check_time(t, len(p), "energy")
-    if tt.size < 2:
-        return np.zeros(p.shape[1])
-    return np.trapezoid(p, tt, axis=0)
+    """Energy per axis E_i = integral of |T_i * omega_i| dt [J] (trapezoid over the samples; dvsa_sim.power)."""
+    with _metrics_error():
+        return _power.energy(t, torque, velocity)
 
 
 def mean_power(t: Any, torque: Any, velocity: Any) -> np.ndarray:
     """Time-averaged power per axis [W]: energy / duration (Table 4's "mean of the consumed power")."""
-    tt = np.asarray(t, dtype=float).reshape(-1)
-    span = float(tt[-1] - tt[0]) if tt.size > 1 else 0.0
-    e = energy(t, torque, velocity)
-    return e / span if span > 0 else np.full(e.shape, np.nan)
+    with _metrics_error():
+        return _power.mean_power(t, torque, velocity)
 
 
 # -- events and timing ----------------------------------------------------------------------------------
@@ -274,186 +277,3 @@ def answer_latency(cmd_stamp: Any, cmd_log: Any, state_stamp: Any, state_log: An
         if before.size:
             out[k] = float(cl[k] - before[-1])
     return out
-
-
-# -- the run as a dictionary -------------------------------------------------------------------------
-def _clean(obj: Any) -> Any:
-    """JSON-ready: numpy scalars/arrays to Python, NaN and inf to None."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
-def _per_axis(values: np.ndarray, names: Sequence[str] = AXES) -> dict[str, float]:
-    return {n: float(v) for n, v in zip(names, np.asarray(values, dtype=float).reshape(-1))}
-
-
-def summarize(run: "Run", torque_limit: float = 35.0, band_fraction: float = 0.02,
-              saturation_eps: float = 1e-6) -> dict[str, Any]:
-    """Every metric of a :class:`~dvsa_bringup.bag.Run` as a JSON-ready dict (None for "not available").
-
-    Parameters
-    ----------
-    run : the recorded run.
-    torque_limit : saturation of T_in and T_ext [N*m] (35 in the paper).
-    band_fraction : settling band as a fraction of each joint's move (0.02: 2 %).
-    saturation_eps : a torque counts as saturated when |T| >= limit - eps [N*m].
-    """
-    js, cmd, des, act = run.joint_states, run.torque_command, run.desired, run.actuator_state
-    out: dict[str, Any] = {
-        "bag": {"path": str(run.path), "storage": run.storage, "truncated": run.truncated,
-                "truncation_reasons": list(run.truncation_reasons), "counts": run.counts,
-                "duplicates_dropped": run.duplicates, "duration_s": run.duration, "t0_ns": run.t0_ns,
-                "log_range_ns": {k: list(v) for k, v in run.log_range.items()},
-                "recorder": run.custom_data},
-        "torque_limit_Nm": torque_limit, "band_fraction": band_fraction,
-    }
-    # Tracking and settling
-    tracking: dict[str, Any] = {}
-    if len(js) and len(des):
-        try:
-            te = tracking_error(js.t, js.position, des.t, des.position)
-            for k, axis in enumerate(AXES):
-                tracking[axis] = {"rms_error_rad": te.rms[k], "max_error_rad": te.max_abs[k],
-                                  "rms_error_deg": math.degrees(te.rms[k]), "max_error_deg": math.degrees(te.max_abs[k])}
-            tracking["samples"] = te.samples
-        except MetricsError as exc:
-            tracking["error"] = str(exc)
-        for k, axis in enumerate(AXES):
-            s = settling(js.t, js.position[:, k], des.t, des.position[:, k], band_fraction)
-            tracking.setdefault(axis, {})["settling"] = None if s is None else {
-                "target_rad": s.target, "move_rad": s.move, "band_rad": s.band,
-                "settling_time_s": s.from_move_start, "after_reference_end_s": s.from_move_end}
-    out["tracking"] = tracking
-    # Torques, power, energy (applied torques from joint_states.effort)
-    if len(js):
-        out["torque"] = {
-            "applied_peak_Nm": _per_axis(peak_abs(js.effort), TORQUES),
-            "applied_saturated_s": _per_axis(saturation_time(js.t, np.nan_to_num(js.effort), torque_limit,
-                                                             saturation_eps), TORQUES),
-            "commanded_peak_Nm": _per_axis(peak_abs(cmd.effort), TORQUES) if len(cmd) else None,
-        }
-        T, w = np.nan_to_num(js.effort), np.nan_to_num(js.velocity)
-        e, p = energy(js.t, T, w), mean_power(js.t, T, w)
-        out["power"] = {axis: {"mean_power_W": p[k], "energy_J": e[k]} for k, axis in enumerate(AXES)}
-        out["power"]["total"] = {"mean_power_W": float(np.sum(p)), "energy_J": float(np.sum(e))}
-    # Stiffness
-    if len(act):
-        out["stiffness"] = {
-            "initial_bits": int(act.bits[0]), "final_bits": int(act.bits[-1]),
-            "switches": [{"t_s": s.t, "from": s.old, "to": s.new} for s in switches(act.t, act.bits)],
-            "watchdog_tripped_fraction": float(np.mean(act.watchdog_tripped)),
-            "late_steps": int(act.late_steps[-1]), "skipped_steps": int(act.skipped_steps[-1]),
-            "rejected_commands": int(act.rejected_commands[-1]),
-        }
-    # Timing: rate and gaps from arrivals (log) and from stamps; command latency
-    timing: dict[str, Any] = {}
-    if run.raw_joint_states[1].size:
-        log_s = (run.raw_joint_states[1] - run.raw_joint_states[1].min()) * 1e-9
-        stamp_s = js.t
-        step_ns = int(np.median(np.diff(js.stamp_ns))) if len(js) > 1 else 0
-        timing["joint_states"] = {"log": _ms(interarrival(log_s)), "stamp": _ms(interarrival(stamp_s)),
-                                  "step_ms": step_ns * 1e-6, "missing_steps": missing_steps(js.stamp_ns, step_ns)}
-        if len(act):
-            timing["joint_states"]["plant_skipped_steps"] = int(act.skipped_steps[-1] - act.skipped_steps[0])
-    if len(cmd):
-        from_stamp = (cmd.log_ns - cmd.stamp_ns) * 1e-9
-        # Stamps on the wall clock (realtime mode) make log - stamp a latency; sim time (lockstep) does not.
-        wall = bool(np.all(np.abs(from_stamp) < 60.0))
-        from_arrival = answer_latency(cmd.stamp_ns, cmd.log_ns, *run.raw_joint_states) * 1e-9
-        timing["command_latency"] = {
-            "from_state_stamp": _ms(percentiles(from_stamp)) if wall else None,
-            "from_state_arrival": _ms(percentiles(from_arrival)),
-            "unanswered": int(np.sum(np.isnan(from_arrival))),
-        }
-    out["timing"] = timing
-    out["identification"] = list(run.identification)
-    return _clean(out)
-
-
-def _ms(stats: dict[str, float]) -> dict[str, float]:
-    """Seconds to milliseconds for the keys that hold times (renamed ``*_ms``; p50/p99/max too)."""
-    out: dict[str, float] = {}
-    for k, v in stats.items():
-        if k.endswith("_s"):
-            out[k[:-2] + "_ms"] = v * 1e3
-        elif k in ("max",) or k.startswith("p"):
-            out[k + "_ms"] = v * 1e3
-        else:
-            out[k] = v
-    return out
-
-
-# -- Markdown -----------------------------------------------------------------------------------------
-def _f(x: Any, digits: int = 3) -> str:
-    if x is None:
-        return "–"
-    if isinstance(x, float):
-        return f"{x:.{digits}g}" if abs(x) < 1e4 else f"{x:.0f}"
-    return str(x)
-
-
-def to_markdown(summary: dict[str, Any], title: str = "Run metrics") -> str:
-    """The summary as Markdown: a per-axis table like the paper's Table 4, then timing and events."""
-    lines = [f"## {title}", ""]
-    b = summary.get("bag", {})
-    if b.get("truncated"):
-        lines += [f"**Bag truncated** (recorder did not close it): {'; '.join(b.get('truncation_reasons', []))}", ""]
-    lines += [f"Bag `{b.get('path')}` ({b.get('storage')}), {_f(b.get('duration_s'))} s of joint states.", ""]
-    tr, po, tq = summary.get("tracking", {}), summary.get("power", {}), summary.get("torque", {})
-
-    def err(name: str, key: str) -> str:
-        return _f((tr.get(name) or {}).get(key))
-
-    def settle(name: str, key: str) -> str:
-        s = (tr.get(name) or {}).get("settling")
-        return _f(s.get(key)) if s else "–"
-
-    rows = [
-        ("RMS tracking error [deg]", err("motor", "rms_error_deg"), err("load", "rms_error_deg"), ""),
-        ("max tracking error [deg]", err("motor", "max_error_deg"), err("load", "max_error_deg"), ""),
-        (f"settling time, {100 * summary.get('band_fraction', 0.02):g} % band [s]", settle("motor", "settling_time_s"),
-         settle("load", "settling_time_s"), ""),
-        ("peak applied torque [N·m]", _f((tq.get("applied_peak_Nm") or {}).get("T_in")),
-         _f((tq.get("applied_peak_Nm") or {}).get("T_ext")), ""),
-        (f"time at the {_f(summary.get('torque_limit_Nm'))} N·m limit [s]", _f((tq.get("applied_saturated_s") or {}).get("T_in")),
-         _f((tq.get("applied_saturated_s") or {}).get("T_ext")), ""),
-        ("mean power [W]", _f((po.get("motor") or {}).get("mean_power_W")), _f((po.get("load") or {}).get("mean_power_W")),
-         _f((po.get("total") or {}).get("mean_power_W"))),
-        ("energy [J]", _f((po.get("motor") or {}).get("energy_J")), _f((po.get("load") or {}).get("energy_J")),
-         _f((po.get("total") or {}).get("energy_J"))),
-    ]
-    lines += ["| quantity | θm (motor) | θL (load) | 2 DOF |", "|---|---|---|---|"]
-    lines += [f"| {a} | {m} | {l_} | {t} |" for a, m, l_, t in rows]
-    tm = summary.get("timing", {})
-    if tm:
-        lines += ["", "| timing | p50 [ms] | p99 [ms] | max [ms] | other |", "|---|---|---|---|---|"]
-        j = tm.get("joint_states")
-        if j:
-            for src in ("log", "stamp"):
-                s = j[src]
-                lines.append(f"| joint_states gaps ({'arrival' if src == 'log' else 'stamp'}) | {_f(s['gap_p50_ms'])} | "
-                             f"{_f(s['gap_p99_ms'])} | {_f(s['gap_max_ms'])} | {_f(s['rate_hz'], 5)} Hz, {s['count']} msgs |")
-            lines.append(f"| joint_states missing steps | | | | {j['missing_steps']} |")
-        lat = tm.get("command_latency")
-        if lat:
-            for key, label in (("from_state_stamp", "command latency (from state stamp)"),
-                               ("from_state_arrival", "command latency (from state arrival)")):
-                s = lat.get(key)
-                if s:
-                    lines.append(f"| {label} | {_f(s['p50_ms'])} | {_f(s['p99_ms'])} | {_f(s['max_ms'])} | n = {s['n']} |")
-    st = summary.get("stiffness")
-    if st:
-        sw = ", ".join(f"{s['from']}→{s['to']} at {s['t_s']:.3f} s" for s in st["switches"]) or "none"
-        lines += ["", f"Stiffness bits {st['initial_bits']} → {st['final_bits']}; switches: {sw}. "
-                      f"Watchdog tripped {100 * st['watchdog_tripped_fraction']:.1f} % of steps; "
-                      f"late {st['late_steps']}, skipped {st['skipped_steps']} steps."]
-    return "\n".join(lines) + "\n"

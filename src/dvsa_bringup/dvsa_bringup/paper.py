@@ -4,17 +4,15 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 from typing import Any
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from . import runner, scenarios
-from .cli import new_run_dir
+from .analysis import analyze
 from .report import write_report
-
-IDENT_EXPERIMENTS = 14
+from .runs import new_run_dir
 
 
 def run_paper(args: argparse.Namespace) -> int:
@@ -53,8 +51,6 @@ def run_paper(args: argparse.Namespace) -> int:
         _, results = runner.run_identification(run_dir / "identification", identified, ident_params,
                                                stage("identification"), expected)
         done += weights["identification"]
-        from .analysis import analyze
-
         for name in names:
             scen = table[name]
             result = runner.run_scenario(scen, run_dir / name, [identified], progress=stage(name))
@@ -66,8 +62,3 @@ def run_paper(args: argparse.Namespace) -> int:
     (run_dir / "summary.json").write_text(json.dumps({"wall_time_s": wall, "scenarios": summaries}, indent=1))
     console.print(f"[bold green]done[/] in {wall:.0f} s: {report}")
     return 0
-
-
-def latest_run(root: Path) -> Path | None:
-    runs = sorted(p for p in root.glob("*_paper*") if (p / "report.md").exists())
-    return runs[-1] if runs else None

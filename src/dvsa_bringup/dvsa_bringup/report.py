@@ -1,4 +1,9 @@
-"""``report.md`` of a paper run: Tables 2-4 beside the paper's, tracking, figures, differences."""
+"""Markdown of runs: ``metrics.md`` of one run (:func:`to_markdown`) and ``report.md`` of a paper run.
+
+:func:`to_markdown` formats :func:`dvsa_bringup.summary.summarize`'s dict (a per-axis table like the
+paper's Table 4, timing, events); :func:`write_report` puts Tables 2-4 beside the paper's, the
+tracking table, the figures and what differs from the paper. Formatting only: no metric is computed here.
+"""
 from __future__ import annotations
 
 import math
@@ -11,6 +16,74 @@ from dvsa_sim.config import load_actuator_params
 
 from .scenarios import Scenario
 
+# -- one run: metrics.md --------------------------------------------------------------------------
+def _f(x: Any, digits: int = 3) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, float):
+        return f"{x:.{digits}g}" if abs(x) < 1e4 else f"{x:.0f}"
+    return str(x)
+
+
+def to_markdown(summary: dict[str, Any], title: str = "Run metrics") -> str:
+    """The summary as Markdown: a per-axis table like the paper's Table 4, then timing and events."""
+    lines = [f"## {title}", ""]
+    b = summary.get("bag", {})
+    if b.get("truncated"):
+        lines += [f"**Bag truncated** (recorder did not close it): {'; '.join(b.get('truncation_reasons', []))}", ""]
+    lines += [f"Bag `{b.get('path')}` ({b.get('storage')}), {_f(b.get('duration_s'))} s of joint states.", ""]
+    tr, po, tq = summary.get("tracking", {}), summary.get("power", {}), summary.get("torque", {})
+
+    def err(name: str, key: str) -> str:
+        return _f((tr.get(name) or {}).get(key))
+
+    def settle(name: str, key: str) -> str:
+        s = (tr.get(name) or {}).get("settling")
+        return _f(s.get(key)) if s else "–"
+
+    rows = [
+        ("RMS tracking error [deg]", err("motor", "rms_error_deg"), err("load", "rms_error_deg"), ""),
+        ("max tracking error [deg]", err("motor", "max_error_deg"), err("load", "max_error_deg"), ""),
+        (f"settling time, {100 * summary.get('band_fraction', 0.02):g} % band [s]", settle("motor", "settling_time_s"),
+         settle("load", "settling_time_s"), ""),
+        ("peak applied torque [N·m]", _f((tq.get("applied_peak_Nm") or {}).get("T_in")),
+         _f((tq.get("applied_peak_Nm") or {}).get("T_ext")), ""),
+        (f"time at the {_f(summary.get('torque_limit_Nm'))} N·m limit [s]", _f((tq.get("applied_saturated_s") or {}).get("T_in")),
+         _f((tq.get("applied_saturated_s") or {}).get("T_ext")), ""),
+        ("mean power [W]", _f((po.get("motor") or {}).get("mean_power_W")), _f((po.get("load") or {}).get("mean_power_W")),
+         _f((po.get("total") or {}).get("mean_power_W"))),
+        ("energy [J]", _f((po.get("motor") or {}).get("energy_J")), _f((po.get("load") or {}).get("energy_J")),
+         _f((po.get("total") or {}).get("energy_J"))),
+    ]
+    lines += ["| quantity | θm (motor) | θL (load) | 2 DOF |", "|---|---|---|---|"]
+    lines += [f"| {a} | {m} | {l_} | {t} |" for a, m, l_, t in rows]
+    tm = summary.get("timing", {})
+    if tm:
+        lines += ["", "| timing | p50 [ms] | p99 [ms] | max [ms] | other |", "|---|---|---|---|---|"]
+        j = tm.get("joint_states")
+        if j:
+            for src in ("log", "stamp"):
+                s = j[src]
+                lines.append(f"| joint_states gaps ({'arrival' if src == 'log' else 'stamp'}) | {_f(s['gap_p50_ms'])} | "
+                             f"{_f(s['gap_p99_ms'])} | {_f(s['gap_max_ms'])} | {_f(s['rate_hz'], 5)} Hz, {s['count']} msgs |")
+            lines.append(f"| joint_states missing steps | | | | {j['missing_steps']} |")
+        lat = tm.get("command_latency")
+        if lat:
+            for key, label in (("from_state_stamp", "command latency (from state stamp)"),
+                               ("from_state_arrival", "command latency (from state arrival)")):
+                s = lat.get(key)
+                if s:
+                    lines.append(f"| {label} | {_f(s['p50_ms'])} | {_f(s['p99_ms'])} | {_f(s['max_ms'])} | n = {s['n']} |")
+    st = summary.get("stiffness")
+    if st:
+        sw = ", ".join(f"{s['from']}→{s['to']} at {s['t_s']:.3f} s" for s in st["switches"]) or "none"
+        lines += ["", f"Stiffness bits {st['initial_bits']} → {st['final_bits']}; switches: {sw}. "
+                      f"Watchdog tripped {100 * st['watchdog_tripped_fraction']:.1f} % of steps; "
+                      f"late {st['late_steps']}, skipped {st['skipped_steps']} steps."]
+    return "\n".join(lines) + "\n"
+
+
+# -- the paper run: report.md ---------------------------------------------------------------------
 # The paper's Table 4 (mean power [W] and energy [J] per axis and for both DOFs), by section.
 PAPER_TABLE4 = {
     "5.2.1": {"label": "LQR, K_eq = 7 K0", "power": (0.96, 0.63, 1.59), "energy": (2.90, 1.90, 4.8)},

@@ -13,6 +13,7 @@ import numpy as np
 from dvsa_sim.actuator import Actuator
 from dvsa_sim.clutch import ClutchPlan
 from dvsa_sim.model import ActuatorParams
+from dvsa_sim.power import energy, mean_power
 from numpy.typing import ArrayLike
 
 from .controller import Clutch, Controller, ReferenceHolder
@@ -104,11 +105,10 @@ class Metrics:
 def metrics(result: SimResult) -> Metrics:
     """RMS and max tracking error and |T omega| power and energy per axis of ``result``.
 
-    The power over step k is ``|u_k . (omega_k + omega_{k+1}) / 2|`` (u is held over the step).
+    Power and energy follow :mod:`dvsa_sim.power` (the rule of the bag metrics): ``|u_k omega_k|``
+    at each stamp (u_k is applied from stamp k on), trapezoid rule over the stamps.
     """
     e = result.error
     omega = result.q[:, [1, 3]]
-    dt = float(result.t[1] - result.t[0])
-    power = np.abs(result.u[:-1] * 0.5 * (omega[:-1] + omega[1:]))
-    return Metrics(np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(e), axis=0), power.mean(axis=0),
-                   power.sum(axis=0) * dt)
+    return Metrics(np.sqrt(np.mean(e**2, axis=0)), np.max(np.abs(e), axis=0), mean_power(result.t, result.u, omega),
+                   energy(result.t, result.u, omega))

@@ -25,3 +25,7 @@ class InvalidCommandError(DvsaInputError):
 class InvalidScheduleError(DvsaInputError):
     """A stiffness schedule that is empty, unsorted, mismatched or in the past."""
 
+
+
+class InvalidSignalError(DvsaInputError):
+    """Sampled signals handed to :mod:`dvsa_sim.power` with mismatched shapes or decreasing times."""
