@@ -8,20 +8,20 @@
   <license>Apache-2.0</license>
   <exec_depend>dvsa_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
-  <exec_depend>std_srvs</exec_depend>
   <exec_depend>dvsa_sim</exec_depend>
+  <!-- not imported: runner starts its lqr_controller / ctc_controller executables -->
   <exec_depend>dvsa_control</exec_depend>
   <exec_depend>dvsa_ident</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>dvsa_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- from PyPI (setup.py install_requires, requirements.txt): rosbags, mcap, rich -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>
