@@ -24,7 +24,10 @@ from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
 
 from dvsa_bringup import bag  # noqa: E402
 from dvsa_bringup.analysis import analyze  # noqa: E402
-from dvsa_bringup.errors import NotABagError  # noqa: E402
+from dvsa_bringup.bag.readers import SUFFIXES  # noqa: E402
+from dvsa_bringup.bag.writer import INFINITE, BagWriter, ThreadedBagWriter  # noqa: E402
+from dvsa_bringup.errors import NotABagError, RunFolderError, UnsafeNameError, WriterOptionError  # noqa: E402
+from dvsa_bringup.runs import new_run_dir  # noqa: E402
 
 T0_NS = 1_750_000_000_000_000_000          # wall-clock stamps, as in realtime mode
 N = 3001                                   # 0..3 s at 1 kHz
@@ -235,6 +238,99 @@ def test_embedded_definitions_keep_our_comments_and_rosidl_hashes() -> None:
     for name in bag.OWN_MESSAGES:
         rosidl = json.loads((share / f"{name}.json").read_text())["type_hashes"][0]["hash_string"]
         assert lib.rihs01(f"dvsa_interfaces/msg/{name}") == rosidl
+
+
+# -- writing ----------------------------------------------------------------------------------------
+def storage_bytes(path: Path) -> bytes:
+    return next(p for p in path.iterdir() if p.suffix in SUFFIXES).read_bytes()
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_bag_killed_after_a_flush_keeps_every_message_written_before_it(tmp_path: Path, storage: str) -> None:
+    synth = Synth()
+    messages = synthetic_messages(synth)
+    writer = BagWriter(tmp_path / "full", storage)
+    writer.open()
+    conns = {name: writer.add_connection(name, msgtype, msgdef=synth.lib.msgdef(msgtype),
+                                         rihs01=synth.lib.rihs01(msgtype)) for name, msgtype in TYPES.items()}
+    for name, log_ns, data in messages[:4000]:
+        writer.write(conns[name], log_ns, data)
+    assert writer.flush() and not writer.flush(), "a flush with nothing new since the last one does nothing"
+    for name, log_ns, data in messages[4000:5000]:  # written, not flushed: lost to a SIGKILL now
+        writer.write(conns[name], log_ns, data)
+    killed = tmp_path / "killed"
+    killed.mkdir()
+    (killed / ("killed" + {"mcap": ".mcap", "sqlite3": ".db3"}[storage])).write_bytes(storage_bytes(tmp_path / "full"))
+    writer.close()
+    run = bag.read_run(killed)
+    assert run.truncated and run.storage == storage
+    assert sum(run.counts.values()) == 4000, "exactly the messages before the flush"
+    whole = bag.read_run(tmp_path / "full")
+    assert not whole.truncated and sum(whole.counts.values()) == 5000
+    np.testing.assert_array_equal(run.joint_states.stamp_ns, whole.joint_states.stamp_ns[:len(run.joint_states)])
+
+
+def test_our_mcap_is_read_by_rosbags_and_by_the_mcap_library_alike(tmp_path: Path) -> None:
+    synth = Synth()
+    with BagWriter(tmp_path / "bag", "mcap") as writer:
+        msgtype = TYPES[bag.ACTUATOR_STATE]
+        conn = writer.add_connection(bag.ACTUATOR_STATE, msgtype, msgdef=synth.lib.msgdef(msgtype),
+                                     rihs01=synth.lib.rihs01(msgtype))
+        for k in range(10):
+            writer.write(conn, T0_NS + k * DT_NS, synth.actuator(T0_NS + k * DT_NS, 5, k))
+    from mcap.reader import make_reader
+
+    with next((tmp_path / "bag").glob("*.mcap")).open("rb") as f:
+        reader = make_reader(f)
+        header, summary = reader.get_header(), reader.get_summary()
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert header.profile == "ros2" and summary.statistics.message_count == 10
+    assert "rosbag2" in metadata and "serialized_metadata" in metadata["rosbag2"]
+    run = bag.read_run(tmp_path / "bag")
+    assert not run.truncated and run.actuator_state.step.tolist() == list(range(10))
+    assert "offered_qos_profiles" in dict(summary.channels[1].metadata)
+
+
+def test_the_threaded_writer_is_a_context_manager_and_refuses_bad_options(tmp_path: Path) -> None:
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
+
+    lib = bag.TypeLibrary.for_graph()
+    offered = Qos(QosHistory.KEEP_LAST, 10, QosReliability.RELIABLE, QosDurability.VOLATILE, INFINITE, INFINITE,
+                  QosLiveliness.AUTOMATIC, INFINITE, False)
+    topics = [(bag.JOINT_STATES, TYPES[bag.JOINT_STATES], offered)]
+    with pytest.raises(WriterOptionError, match="storage must be one of mcap, sqlite3"):
+        ThreadedBagWriter(tmp_path / "a", topics, lib, storage="zip")
+    with pytest.raises(WriterOptionError, match="flush_period must be > 0"):
+        ThreadedBagWriter(tmp_path / "b", topics, lib, flush_period=0.0)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    synth = Synth()
+    with ThreadedBagWriter(tmp_path / "c", topics, lib, flush_period=0.01) as writer:
+        for k in range(50):
+            writer.put(0, T0_NS + k * DT_NS, synth.joint(T0_NS + k * DT_NS, [0, 0], [0, 0], [0, 0]))
+    writer.put(0, T0_NS, b"late")  # after close: dropped and counted, never written
+    assert (tmp_path / "c" / "metadata.yaml").is_file() and writer.written_counts() == {bag.JOINT_STATES: 50}
+    assert writer.dropped == 1 and len(bag.read_run(tmp_path / "c").joint_states) == 50
+
+
+def test_salvage_readers_are_registered_by_storage_kind() -> None:
+    assert set(bag.SALVAGE_READERS) == {"mcap", "sqlite3"} and SUFFIXES == {".mcap": "mcap", ".db3": "sqlite3"}
+    for kind, reader in bag.SALVAGE_READERS.items():
+        assert reader.kind == kind and reader.complete is False
+
+
+# -- run folders ------------------------------------------------------------------------------------
+def test_run_folders_are_created_fresh_and_numbered_on_a_clash(tmp_path: Path) -> None:
+    import datetime as dt
+
+    now = dt.datetime(2026, 1, 2, 3, 4, 5, tzinfo=dt.timezone.utc)
+    first, second = (new_run_dir(tmp_path / "runs", "paper", now) for _ in range(2))
+    assert (first.name, second.name) == ("20260102T030405Z_paper", "20260102T030405Z_paper-2")
+    assert first.is_dir() and second.is_dir()
+    with pytest.raises(UnsafeNameError, match="plain name"):
+        new_run_dir(tmp_path / "runs", "../paper", now)
+    (tmp_path / "file").write_text("")
+    with pytest.raises(RunFolderError, match="output folder"):
+        new_run_dir(tmp_path / "file" / "runs", "paper", now)
 
 
 # -- analysis ---------------------------------------------------------------------------------------

@@ -55,6 +55,23 @@ def test_energy_of_constant_torque_times_speed_is_their_product_times_duration()
     np.testing.assert_allclose(metrics.mean_power(T, torque, speed), [0.72, 0.6], atol=1e-9, rtol=0)
 
 
+def test_the_simulation_and_the_bag_metrics_share_one_power_rule() -> None:
+    from dvsa_control.simulate import SimResult
+    from dvsa_control.simulate import metrics as sim_metrics
+
+    rng = np.random.default_rng(7)
+    q, u = rng.normal(size=(T.size, 4)), rng.normal(size=(T.size, 2))
+    result = SimResult(T, q, u, np.zeros((T.size, 2)), np.zeros((T.size, 2)), np.full(T.size, 7))
+    m = sim_metrics(result)
+    omega = q[:, [1, 3]]
+    # The same function on the same arrays: equal to the last bit.
+    np.testing.assert_array_equal(m.energy, metrics.energy(T, u, omega))
+    np.testing.assert_array_equal(m.mean_power, metrics.mean_power(T, u, omega))
+    # The rule itself: trapezoid of |u * omega| over the stamps (float sum order: 1e-12 relative).
+    p = np.abs(u * omega)
+    np.testing.assert_allclose(m.energy, np.sum(0.5 * (p[1:] + p[:-1]) * DT, axis=0), rtol=1e-12)
+
+
 def test_energy_of_a_ramp_is_trapezoid_exact() -> None:
     # P = |T w| with T = t, w = 1: E = t^2/2 = 4.5 J over 3 s (trapezoid is exact for linear P).
     e = metrics.energy(T, T, np.ones_like(T))
