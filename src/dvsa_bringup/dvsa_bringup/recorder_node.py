@@ -1,13 +1,10 @@
-"""``recorder``: every graph topic, as serialized CDR, into a rosbag2 (MCAP by default).
+"""``recorder``: every graph topic, as serialized CDR, into a rosbag2 (MCAP by default); publishes nothing.
 
-An adapter: raw subscriptions (no deserialization) hand the CDR bytes and the wall-clock receive
-time to :class:`~dvsa_bringup.bag.writer.ThreadedBagWriter`, which owns the bag (writing, flushing
-every ``flush_period`` s so a SIGKILL loses at most that much plus the queue, closing). The bag
-folder is :func:`~dvsa_bringup.runs.resolve_output`'s. Nothing is published.
-
-Time stamps: a message's log time is its receive time [ns since the epoch, system clock], read in
-the callback, as ``ros2 bag record`` does. (``MessageInfo.received_timestamp`` would be the
-middleware's, but a two-argument callback crashes the 7.1.6 EventsExecutor with ``SystemError``.)
+An adapter: raw subscriptions hand the CDR bytes and the receive time to :class:`ThreadedBagWriter`,
+which owns the bag (it flushes every ``flush_period`` s: a SIGKILL loses at most that plus the queue).
+The bag folder is :func:`~dvsa_bringup.runs.resolve_output`'s. A message's log time is its receive
+time [ns since the epoch, system clock], read in the callback as ``ros2 bag record`` does
+(``MessageInfo.received_timestamp`` would crash the 7.1.6 EventsExecutor: ``SystemError``).
 """
 from __future__ import annotations
 
