@@ -5,13 +5,13 @@ PACKAGE = "dvsa_bringup"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE],
+    packages=[PACKAGE, f"{PACKAGE}.bag"],
     package_data={PACKAGE: ["py.typed"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
     ],
-    install_requires=["setuptools", "numpy", "matplotlib", "pyyaml", "rosbags", "rich"],
+    install_requires=["setuptools", "numpy", "matplotlib", "pyyaml", "rosbags", "mcap", "rich"],
     zip_safe=True,
     maintainer="dvsa developers",
     maintainer_email="dvsa@example.com",

@@ -12,7 +12,7 @@ import pytest
 if importlib.util.find_spec("dvsa_bringup") is None:  # not pip-installed yet: use the source tree
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "src" / "dvsa_bringup"))
 
-from dvsa_bringup import metrics  # noqa: E402
+from dvsa_bringup import metrics, report  # noqa: E402
 from dvsa_bringup.errors import MetricsError  # noqa: E402
 
 DT = 1e-3
@@ -53,6 +53,23 @@ def test_energy_of_constant_torque_times_speed_is_their_product_times_duration()
     # |T*w| * 3 s = 2.16 J and 1.8 J; the trapezoid is exact for constants (float sum error ~1e-13).
     np.testing.assert_allclose(e, [12.0 * 0.06 * 3.0, 3.0 * 0.2 * 3.0], atol=1e-9, rtol=0)
     np.testing.assert_allclose(metrics.mean_power(T, torque, speed), [0.72, 0.6], atol=1e-9, rtol=0)
+
+
+def test_the_simulation_and_the_bag_metrics_share_one_power_rule() -> None:
+    from dvsa_control.simulate import SimResult
+    from dvsa_control.simulate import metrics as sim_metrics
+
+    rng = np.random.default_rng(7)
+    q, u = rng.normal(size=(T.size, 4)), rng.normal(size=(T.size, 2))
+    result = SimResult(T, q, u, np.zeros((T.size, 2)), np.zeros((T.size, 2)), np.full(T.size, 7))
+    m = sim_metrics(result)
+    omega = q[:, [1, 3]]
+    # The same function on the same arrays: equal to the last bit.
+    np.testing.assert_array_equal(m.energy, metrics.energy(T, u, omega))
+    np.testing.assert_array_equal(m.mean_power, metrics.mean_power(T, u, omega))
+    # The rule itself: trapezoid of |u * omega| over the stamps (float sum order: 1e-12 relative).
+    p = np.abs(u * omega)
+    np.testing.assert_allclose(m.energy, np.sum(0.5 * (p[1:] + p[:-1]) * DT, axis=0), rtol=1e-12)
 
 
 def test_energy_of_a_ramp_is_trapezoid_exact() -> None:
@@ -153,6 +170,6 @@ def test_power_is_the_absolute_product() -> None:
 
 
 def test_markdown_of_an_empty_summary_does_not_fail() -> None:
-    text = metrics.to_markdown({"bag": {"path": "x", "storage": "mcap", "truncated": True,
+    text = report.to_markdown({"bag": {"path": "x", "storage": "mcap", "truncated": True,
                                         "truncation_reasons": ["metadata.yaml missing"]}})
     assert "truncated" in text.lower() and "| energy [J] | – | – | – |" in text
