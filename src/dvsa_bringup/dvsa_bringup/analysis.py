@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
-from dvsa_ident.experiment import bits_label
+from dvsa_sim.model import bits_label
 
 from .bag import Run, read_run
 from .errors import BagError

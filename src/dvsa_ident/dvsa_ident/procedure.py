@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Callable, Protocol, Sequence
 
 import numpy as np
+from dvsa_sim.clutch import ClutchPlan
 from dvsa_sim.model import ActuatorParams
 from dvsa_sim.plant import Plant
 
@@ -137,8 +138,6 @@ class InProcessPort:
         self.plant = plant
 
     def set_bits(self, bits: int) -> float:
-        from dvsa_sim.clutch import ClutchPlan
-
         self.plant.plan = ClutchPlan(bits, self.plant.stamp_ns * 1e-9)
         self.plant.step()  # the plan takes effect on the next step, as on the graph
         return bits * self.plant.actuator.params.k0
