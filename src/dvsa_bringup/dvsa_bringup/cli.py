@@ -69,6 +69,9 @@ def parser() -> argparse.ArgumentParser:
     an = sub.add_parser("analyze", help="metrics and figures of a bag recorded by the graph")
     an.add_argument("bag", type=Path)
     an.add_argument("--out", type=Path, default=None, help="where to write metrics.json and figures")
+    from .study import add_parser as add_study_parser
+
+    add_study_parser(sub)
     return p
 
 
@@ -150,6 +153,10 @@ def dispatch(args: argparse.Namespace) -> int:
         from .paper import run_paper
 
         return run_paper(args)
+    if args.command == "study":
+        from .study import run as run_study
+
+        return run_study(args)
     if args.command == "analyze":
         from .analysis import analyze
         from .errors import BagError
