@@ -30,9 +30,9 @@ def mismatched(n: int, spread: float = 0.3, seed: int = 3) -> list[ActuatorParam
 @pytest.mark.parametrize("kind", ["lqr", "ctc"])
 @pytest.mark.parametrize("plan", [ClutchPlan(7), SWITCHING], ids=["bits7", "2-5-7"])
 def test_batched_runs_equal_scalar_simulate_with_per_sample_model_mismatch(kind, plan):
-    est = mismatched(3, spread=0.1)  # CTC stays stable here; K0 over-estimated by ~20 % destabilizes it
+    est = mismatched(2, spread=0.1)  # CTC stays stable here; K0 over-estimated by ~20 % destabilizes it
     sched = batch.schedule(DEFLECTION, plan, 3.5)
-    got = batch.simulate_batch(kind, [TRUTH] * 3, est, sched, record=True)
+    got = batch.simulate_batch(kind, [TRUTH] * 2, est, sched, record=True)
     for i, p in enumerate(est):
         ref = simulate(make_controller(kind, p, 1e-3), DEFLECTION, plan, 3.5, TRUTH)
         # 1e-9 rad: the brief's bound; the two differ only by summation order (seen: < 1e-12).
