@@ -30,7 +30,7 @@ def mismatched(n: int, spread: float = 0.3, seed: int = 3) -> list[ActuatorParam
 @pytest.mark.parametrize("kind", ["lqr", "ctc"])
 @pytest.mark.parametrize("plan", [ClutchPlan(7), SWITCHING], ids=["bits7", "2-5-7"])
 def test_batched_runs_equal_scalar_simulate_with_per_sample_model_mismatch(kind, plan):
-    est = mismatched(2, spread=0.1)  # CTC stays stable here; K0 over-estimated by ~20 % destabilizes it
+    est = mismatched(2, spread=0.1)  # CTC stays stable here; K0 over-estimated by 10 % already destabilizes it (|z| 1.02)
     sched = batch.schedule(DEFLECTION, plan, 3.5)
     got = batch.simulate_batch(kind, [TRUTH] * 2, est, sched, record=True)
     for i, p in enumerate(est):
