@@ -52,6 +52,9 @@ def parser() -> argparse.ArgumentParser:
     an = sub.add_parser("analyze", help="metrics and figures of a bag recorded by the graph")
     an.add_argument("bag", type=Path)
     an.add_argument("--out", type=Path, default=None, help="where to write metrics.json and figures")
+    from .study import add_parser as add_study_parser
+
+    add_study_parser(sub)
     return p
 
 
@@ -127,6 +130,10 @@ def dispatch(args: argparse.Namespace) -> int:
         return 0
     if args.command == "paper":
         return run_paper(args)
+    if args.command == "study":
+        from .study import run as run_study
+
+        return run_study(args)
     if args.command == "analyze":
         try:
             summary = analyze(args.bag, args.out)
