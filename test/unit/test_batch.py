@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dvsa_control import batch, lqr
-from dvsa_control.controller import make_controller
+from dvsa_control.registry import make_controller
 from dvsa_control.simulate import metrics, simulate
 from dvsa_control.trajectory import paper_reference
 from dvsa_sim.clutch import ClutchPlan

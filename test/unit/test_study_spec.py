@@ -72,7 +72,7 @@ def test_a_normal_ratio_that_can_go_negative_is_refused(tmp_path):
 
 
 def test_unknown_controller_and_option(tmp_path):
-    assert "valid: lqr, ctc" in refused(tmp_path, GOOD.replace("[lqr, ctc]", "[lqr, pid]"))
+    assert "registered: ctc, lqr, mpc" in refused(tmp_path, GOOD.replace("[lqr, ctc]", "[lqr, pid]"))
     msg = refused(tmp_path, GOOD.replace("[lqr, ctc]", "[{kind: ctc, options: {kq: 3}}]"))
     assert "'kq'" in msg and "kp" in msg
 

@@ -39,7 +39,8 @@ DIVERGED_ERROR = 1.0
 
 def batchable(kind: str, options: Mapping[str, Any], truth: ActuatorParams) -> bool:
     """Whether ``kind`` with ``options`` on ``truth`` runs here (else: scalar ``simulate()``)."""
-    return kind in BATCHABLE and not options.get("underactuated", False) and truth.backlash == 0.0
+    return (kind in BATCHABLE and not options.get("underactuated", False) and not options.get("delay_steps", 0)
+            and truth.backlash == 0.0)
 
 
 @dataclass(frozen=True)
@@ -279,7 +280,7 @@ def simulate_batch(kind: str, truth: Sequence[ActuatorParams], estimates: Sequen
     kind : ``lqr`` or ``ctc`` (:data:`BATCHABLE`), fully actuated.
     truth, estimates : S ActuatorParams each (the plant; the controller's model), backlash 0.
     sched : stamps, bits and reference (:func:`schedule`).
-    options : the design keywords of ``make_controller``: q_weight, r_weight (LQR); kp, kd (CTC).
+    options : the controller's registry parameters (``Q``, ``R`` for the LQR; ``kp``, ``kd`` for the CTC).
     measurement : sensor quantization and noise on the angles the controller sees.
     settle_band : [rad] worst-axis error band for the settling time (``last_outside``).
     record : keep the whole state and torque history (memory (n+1) x 6 x S floats).
@@ -291,8 +292,8 @@ def simulate_batch(kind: str, truth: Sequence[ActuatorParams], estimates: Sequen
         if p.backlash != 0.0:
             raise ValueError("backlash > 0 is nonlinear: run it through simulate() (batchable() is False)")
     if kind == "lqr":
-        law: _Law = _LqrLaw(estimates, sched.levels, sched, options.get("q_weight", DEFAULT_Q),
-                            options.get("r_weight", DEFAULT_R))
+        law: _Law = _LqrLaw(estimates, sched.levels, sched, options.get("Q", DEFAULT_Q),
+                            options.get("R", DEFAULT_R))
     elif kind == "ctc":
         from .ctc import DEFAULT_KD, DEFAULT_KP
 
@@ -336,26 +337,23 @@ def simulate_batch(kind: str, truth: Sequence[ActuatorParams], estimates: Sequen
             last_out[np.maximum(ae[0], ae[1]) > settle_band] = k
             if record:
                 qs[k] = q
-            if k == n:
-                break
             qm = meas.measure(q, k)
             if k == 0:
                 law.start(b, qm)
             u = law.torque(k, b, qm, q, c_h)
             np.clip(u, -limit, limit, out=u)
+            # Energy by dvsa_sim.power's rule (the bag metrics' and simulate()'s): trapezoid of |u_k omega_k|.
+            energy += np.abs(u * q[1::2]) * (0.5 if k in (0, n) else 1.0)
+            if record:
+                us[k] = u
+            if k == n:  # the answer to the last stamp is never applied within the run
+                break
             au = np.abs(u)
             at_limit += np.maximum(au[0], au[1]) >= limit
             np.maximum(peak, np.maximum(au[0], au[1]), out=peak)
-            if record:
-                us[k] = u
-            omega = q[1::2].copy()
             w[4] = u[0] + c_t
             w[5] = u[1] - c_t
-            q_new = np.einsum("ijs,js->is", step[b], w)
-            energy += np.abs(u * 0.5 * (omega + q_new[1::2]))
-            w[:4] = q_new
-    if record:
-        us[n] = np.nan  # the answer to the last stamp is never applied within the run
+            w[:4] = np.einsum("ijs,js->is", step[b], w)
     rms = np.sqrt(sum_e2 / (n + 1))
     diverged = ~np.all(np.isfinite(max_e), axis=0) | (max_e.max(axis=0) > DIVERGED_ERROR)
     return BatchResult(rms, max_e, energy * dt, peak, at_limit * dt, last_out, diverged, radius, qs, us)

@@ -11,8 +11,8 @@ import dataclasses
 
 import numpy as np
 from dvsa_control import batch
-from dvsa_control.controller import make_controller
-from dvsa_control.simulate import simulate
+from dvsa_control.registry import make_controller
+from dvsa_control.simulate import metrics, simulate
 from dvsa_control.trajectory import CubicTrajectory
 from dvsa_sim.clutch import ClutchPlan
 from dvsa_sim.model import ActuatorParams
@@ -122,12 +122,11 @@ def _scalar(study: Study, spec, truth, est, counts, noise) -> batch.BatchResult:
             res = simulate(ctrl, traj, pl, study.scenario.duration, t, dt)
         err = np.abs(res.error)
         u = res.u[:-1]
-        omega = res.q[:, [1, 3]]
         limit = min(t.torque_limit, e.torque_limit)
         outside = np.flatnonzero(err.max(axis=1) > study.settle_band)
         cols["rms"].append(np.sqrt(np.mean(res.error**2, axis=0)))
         cols["max"].append(err.max(axis=0))
-        cols["energy"].append(np.abs(u * 0.5 * (omega[:-1] + omega[1:])).sum(axis=0) * dt)
+        cols["energy"].append(metrics(res).energy)  # dvsa_sim.power's rule, as the batched path
         cols["peak"].append(np.abs(u).max())
         cols["limit"].append(np.count_nonzero(np.abs(u).max(axis=1) >= limit) * dt)
         cols["last"].append(outside[-1] if outside.size else -1)

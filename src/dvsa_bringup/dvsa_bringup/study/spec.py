@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import inspect
 import json
 import math
 from dataclasses import dataclass, field
@@ -16,7 +15,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from dvsa_control.controller import KINDS, make_controller
+from dvsa_control import registry
+from dvsa_control.registry import make_controller
 from dvsa_sim.config import load_actuator_params
 from dvsa_sim.model import ActuatorParams
 
@@ -239,15 +239,16 @@ def _scenario(data: Lined, at: _Where, path: Path) -> ScenarioSpec:
 def _controllers(data: Lined, at: _Where, plant: ActuatorParams, scenario: ScenarioSpec) -> tuple[ControllerSpec, ...]:
     raw = data["controllers"]
     if not isinstance(raw, list) or not raw:
-        raise at(data, "controllers", f"needs a list of controller kinds ({', '.join(KINDS)}) or "
+        raise at(data, "controllers", f"needs a list of controller kinds ({', '.join(registry.names())}) or "
                                       "{name, kind, options} mappings")
-    allowed = [p for p in inspect.signature(make_controller).parameters if p not in ("kind", "params", "dt")]
     out: list[ControllerSpec] = []
     for entry in raw:
         body = {"kind": entry} if isinstance(entry, str) else entry
-        if not isinstance(body, dict) or body.get("kind") not in KINDS:
+        if not isinstance(body, dict) or body.get("kind") not in registry.names():
             kind = body.get("kind") if isinstance(body, dict) else entry
-            raise at(data, "controllers", f"unknown controller kind {kind!r}; valid: {', '.join(KINDS)}")
+            raise at(data, "controllers", f"unknown controller kind {kind!r}; registered: {', '.join(registry.names())}")
+        # The kind's own parameters (the registry's), and whether it commands T_in only.
+        allowed = ["underactuated", *registry.defaults(body["kind"])]
         options = dict(body.get("options") or {})
         for key in options:
             if key not in allowed:
