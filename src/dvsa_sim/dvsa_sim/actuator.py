@@ -14,7 +14,8 @@ import numpy as np
 
 from . import model
 from .errors import InvalidCommandError, InvalidStateError
-from .model import ActuatorParams
+from .model import ActuatorParams, PlantEffects
+from .nonideal import EffectStepper
 
 
 @dataclass(frozen=True)
@@ -60,10 +61,14 @@ class Actuator:
     dt : step [s].
     bits : initial clutch configuration 0..7.
     backlash_substeps : RK4 sub-steps per step when ``params.backlash > 0`` (nonlinear case).
+    effects : non-ideal effects (friction, gear efficiency, lag, delay). With all off (the
+        default) a step is exactly today's: exact ZOH, or RK4 with backlash. With any on, the
+        event-located exact stepping of :mod:`dvsa_sim.nonideal` runs instead (backlash
+        included, as gap-edge events), and :meth:`step` returns the torques that acted.
     """
 
     def __init__(self, params: ActuatorParams, dt: float = 1e-3, bits: int = 0,
-                 backlash_substeps: int = 20) -> None:
+                 backlash_substeps: int = 20, effects: PlantEffects | None = None) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be > 0, got {dt!r}")
         if backlash_substeps < 1:
@@ -81,6 +86,12 @@ class Actuator:
         self._discrete: dict[tuple[int, bool, bool], tuple[np.ndarray, np.ndarray]] = {}
         self._preload_key: tuple[int, bytes] | None = None
         self._preload_value = 0.0
+        self.effects = effects if effects is not None else PlantEffects()
+        self._effects: EffectStepper | None = None
+        if self.effects.enabled:
+            self._effects = EffectStepper(params, self.effects, self.dt)
+            # bound per instance, so the ideal 1 kHz path does not even test for effects
+            self.step = self._step_with_effects  # type: ignore[method-assign]
 
     # -- inputs -------------------------------------------------------------------------------
     def set_bits(self, bits: int) -> None:
@@ -88,6 +99,7 @@ class Actuator:
         new = model.check_bits(bits)
         self.phi = model.switched_rest_deflections(self.bits, new, self.phi, self.deflection)
         self.bits = new
+        self._changed()
 
     def clamp(self, joint: str) -> None:
         """Hold ``motor`` or ``load`` at its current angle with zero velocity; ``none`` releases both."""
@@ -95,6 +107,7 @@ class Actuator:
         self.motor_clamped = joint == "motor"
         self.load_clamped = joint == "load"
         self._hold_clamped()
+        self._changed()
 
     def reset(self, position: Sequence[float], velocity: Sequence[float] = (0.0, 0.0)) -> None:
         """Place the joints at ``position`` [rad] and ``velocity`` [rad/s] with unloaded rest deflections."""
@@ -103,6 +116,11 @@ class Actuator:
         self.q = np.array([pos[0], vel[0], pos[1], vel[1]])
         self.phi = np.zeros(model.N_SPRINGS)
         self._hold_clamped()
+        self._changed()
+
+    def _changed(self) -> None:
+        if self._effects is not None:  # its mode (stuck, sliding, gap zone) is read from the state
+            self._effects.invalidate()
 
     def _hold_clamped(self) -> None:
         if self.motor_clamped:
@@ -144,6 +162,22 @@ class Actuator:
         self.applied = u
         self.step_count += 1
         return u
+
+    def _step_with_effects(self, torque: Sequence[float] = (0.0, 0.0)) -> np.ndarray:
+        """:meth:`step` with the effects on: returns the torques that acted, averaged over the step
+        (the delayed command, and T_in through the lag) [N*m]."""
+        u = model.saturate(finite_vector(torque, 2, "torque", InvalidCommandError), self.params.torque_limit)
+        assert self._effects is not None
+        held = self.q.copy()
+        self.q, applied = self._effects.step(self.q, u, self.bits, self.phi,
+                                             (self.motor_clamped, self.load_clamped))
+        if self.motor_clamped:
+            self.q[0:2] = held[0], 0.0
+        if self.load_clamped:
+            self.q[2:4] = held[2], 0.0
+        self.applied = applied
+        self.step_count += 1
+        return applied
 
     def _rk4(self, u: np.ndarray) -> None:
         h = self.dt / self.backlash_substeps

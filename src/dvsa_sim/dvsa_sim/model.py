@@ -11,7 +11,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, fields
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from scipy.linalg import expm
@@ -62,6 +62,87 @@ class ActuatorParams:
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
+
+
+# Non-ideal effects of the plant: name -> (default, description with unit, minimum, maximum).
+# One table for the ROS declaration (plant_node) and for `PlantEffects.from_parameters`.
+EFFECT_PARAMETERS: dict[str, tuple[Any, str, float, float]] = {
+    "coulomb_friction": ([0.0, 0.0], "Coulomb friction torque [motor, load] with stiction [N*m], each >= 0",
+                         0.0, math.inf),
+    "gear_efficiency": (1.0, "efficiency eta of each planetary stage of the spring transmission, "
+                        "by direction of power flow, in (0, 1] [-]", 0.0, 1.0),
+    "torque_lag": (0.0, "first-order time constant of the motor torque T_in [s], >= 0", 0.0, math.inf),
+    "torque_delay_steps": (0, "transport delay of both applied torques [whole steps], >= 0", 0, 10_000),
+}
+
+
+@dataclass(frozen=True)
+class PlantEffects:
+    """Non-ideal effects of the emulated plant, all off by default (``config/profiles/``).
+
+    Kept apart from ActuatorParams on purpose: controllers read ActuatorParams as their nominal
+    model and never see these. Backlash stays in ActuatorParams (eq. 5 has it).
+
+    Attributes
+    ----------
+    coulomb_friction : (motor, load) Coulomb friction torque F_c [N*m], >= 0. A sliding joint
+        feels -F_c sign(omega); a joint at rest stays exactly at rest while the torque driving it
+        is within +-F_c (static and sliding levels are equal).
+    gear_efficiency : eta in (0, 1] of each planetary stage between a joint and the springs
+        (the paper's Fig. 2 has one stage on the motor side, one on the load side). Standard
+        lossy-mesh model: the spring torque a joint feels is eta*tau when the spring drives the
+        joint (power flows spring -> joint) and tau/eta when the joint drives the spring; motor
+        to load through both stages therefore passes eta**2 of the power.
+    torque_lag : first-order time constant tau [s] of the motor torque: tau T' + T = T_in. Only
+        T_in: T_ext is the environment's torque on the load, applied as commanded.
+    torque_delay_steps : whole plant steps by which both applied torques lag their commands.
+    """
+
+    coulomb_friction: tuple[float, float] = (0.0, 0.0)
+    gear_efficiency: float = 1.0
+    torque_lag: float = 0.0
+    torque_delay_steps: int = 0
+
+    def __post_init__(self) -> None:
+        fc = self.coulomb_friction
+        try:
+            pair = tuple(float(v) for v in fc)  # type: ignore[union-attr]
+        except (TypeError, ValueError):
+            raise ConfigError(f"coulomb_friction must be two numbers [motor, load] N*m, got {fc!r}") from None
+        if len(pair) != 2 or not all(math.isfinite(v) and v >= 0 for v in pair):
+            raise ConfigError(f"coulomb_friction must be two finite numbers in [0, inf) N*m "
+                              f"[motor, load], got {list(fc)!r}")
+        object.__setattr__(self, "coulomb_friction", pair)
+        eta = self.gear_efficiency
+        if isinstance(eta, bool) or not isinstance(eta, (int, float)) or not (0.0 < eta <= 1.0):
+            raise ConfigError(f"gear_efficiency must be in (0, 1], got {eta!r}")
+        lag = self.torque_lag
+        if isinstance(lag, bool) or not isinstance(lag, (int, float)) or not (math.isfinite(lag) and lag >= 0):
+            raise ConfigError(f"torque_lag must be in [0, inf) s, got {lag!r}")
+        d = self.torque_delay_steps
+        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or not 0 <= d <= EFFECT_PARAMETERS[
+                "torque_delay_steps"][3]:
+            raise ConfigError(f"torque_delay_steps must be an integer in [0, "
+                              f"{EFFECT_PARAMETERS['torque_delay_steps'][3]}] steps, got {d!r}")
+        object.__setattr__(self, "gear_efficiency", float(eta))
+        object.__setattr__(self, "torque_lag", float(lag))
+        object.__setattr__(self, "torque_delay_steps", int(d))
+
+    @property
+    def enabled(self) -> bool:
+        """True when any effect differs from the ideal plant (the exact ZOH path is then left)."""
+        return self != PlantEffects()
+
+    @classmethod
+    def from_parameters(cls, values: Mapping[str, Any]) -> "PlantEffects":
+        """PlantEffects from a flat parameter mapping (names of EFFECT_PARAMETERS); other keys ignored."""
+        chosen = {k: values[k] for k in EFFECT_PARAMETERS if k in values}
+        if "coulomb_friction" in chosen and not isinstance(chosen["coulomb_friction"], (str, bytes)):
+            try:
+                chosen["coulomb_friction"] = tuple(chosen["coulomb_friction"])
+            except TypeError:
+                pass  # __post_init__ names the parameter and the valid range
+        return cls(**chosen)
 
 
 def check_bits(bits: object) -> int:

@@ -1,0 +1,29 @@
+# The `realistic` profile: the ideal plant of config/dvsa.yaml plus the non-ideal effects of a real
+# actuator of this size (I_m 0.005, I_L 0.02 kg*m^2, 35 N*m, two planetary stages, 1 kHz drive).
+# Load after config/dvsa.yaml:  --params-file config/dvsa.yaml --params-file config/profiles/realistic.yaml
+# The paper gives none of these numbers: each is an ASSUMPTION, stated with its reasoning, for
+# rehearsing the hardware (parameter table: dvsa_sim.model.EFFECT_PARAMETERS; sensors: plant_node).
+/**:
+  ros__parameters:
+    # Coulomb friction [motor, load] N*m, with stiction (static = sliding level). Motor side: a
+    # brushed DC motor with its first planetary stage and the clutch bearings, ~0.6 % of the
+    # 35 N*m rating (catalogue no-load friction of such gearmotors is 0.5-2 % of rated torque);
+    # load side: the second stage's output bearings, about half that.
+    coulomb_friction: [0.2, 0.1]
+    # Efficiency of each planetary stage, applied by the direction of power flow (tau*eta when
+    # the spring drives a joint, tau/eta when the joint drives the spring); catalogue values for
+    # one stage are 0.90-0.97. Motor to load through both stages: 0.95**2 = 0.90.
+    gear_efficiency: 0.95
+    # First-order lag of the motor torque [s]: a current-controlled DC drive whose torque loop
+    # closes at ~160 Hz (armature L/R of a motor this size is a few ms, the loop speeds it up).
+    torque_lag: 0.001
+    # One step (1 ms) of transport delay on both torques: command -> PWM update at the next tick.
+    torque_delay_steps: 1
+    # Sensors: a 4096-count (12-bit) encoder per joint, 1.53e-3 rad per count ...
+    encoder_counts: 4096
+    # ... plus white noise on each sampled angle [rad] (~0.13 count rms: sampling jitter, vibration).
+    angle_noise: 0.0002
+    # Gear backlash [rad] stays 0 in this profile: the identification targets assume no dead zone.
+    # Set e.g. 0.002 (0.1 deg at the output) to rehearse backlash; the plant handles it with the
+    # other effects (gap edges become events).
+    backlash: 0.0
