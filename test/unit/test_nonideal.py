@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 from dvsa_sim import model
 from dvsa_sim.actuator import Actuator
@@ -243,20 +244,21 @@ def test_with_every_effect_on_the_plant_only_loses_energy():
     assert act._effects.events > 10  # reversals and power-flow changes were located
 
 
-def test_backlash_with_effects_agrees_with_the_rk4_backlash_path():
-    # Gap edges are events in the effects path; with a negligible lag (1 ns) its result is the
-    # backlash plant, which the RK4 path (200 sub-steps, error ~1e-10 rad) also integrates.
+def test_backlash_with_effects_matches_a_tight_ode_solution():
+    # Gap edges are events in the effects path. Reference: scipy's DOP853 on eqs. 7-8 with the
+    # dead zone (rtol 1e-13, max step 20 us so no kink is stepped over; its own error ~1e-10 rad).
+    # Friction of 1e-12 N*m switches the effects path on without changing the physics (< 1e-12).
+    # (The RK4 backlash path is 8e-8 rad off here: its 200 sub-steps cross the kinks blindly.)
     p = ActuatorParams(backlash=0.004)
-    rk = Actuator(p, bits=5, backlash_substeps=200)
-    ev = Actuator(p, bits=5, effects=PlantEffects(torque_lag=1e-9))
-    for act in (rk, ev):
-        act.reset([0.03, 0.0], [0.0, 0.2])
-    t = np.arange(600) * 1e-3
-    for k in range(600):
-        u = [0.5 * math.sin(20 * t[k]), -0.2]
-        rk.step(u)
+    ev = Actuator(p, bits=5, effects=PlantEffects(coulomb_friction=(1e-12, 1e-12)))
+    ev.reset([0.03, 0.0], [0.0, 0.2])
+    q, phi = ev.q.copy(), np.zeros(3)
+    for k in range(300):
+        u = np.array([0.5 * math.sin(20e-3 * k), -0.2])
         ev.step(u)
-    assert np.max(np.abs(rk.q - ev.q)) < 1e-7
+        q = solve_ivp(lambda t, y: model.accelerations(y, u, 5, phi, p), (0.0, 1e-3), q, method="DOP853",
+                      rtol=1e-13, atol=1e-15, max_step=2e-5).y[:, -1]
+    assert np.max(np.abs(ev.q - q)) < 1e-8
     assert ev._effects.events > 4
 
 
