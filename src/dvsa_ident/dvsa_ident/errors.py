@@ -45,3 +45,7 @@ class PlanError(ValueError):
 
 class OutputError(OSError):
     """The identified parameters could not be written (folder not writable, path is a folder...)."""
+
+
+class FitDivergedError(IdentificationError):
+    """A nonlinear ringdown fit that did not converge, or whose parameters are not separable."""
