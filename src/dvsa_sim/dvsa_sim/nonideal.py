@@ -8,7 +8,7 @@ with constant input over the step, so the exact ZOH of that mode (``expm``, cach
 advances the state. Every mode change is a zero crossing of a function that is linear in the
 state (a velocity, the spring torque, a deflection at the gap edge, or a stuck joint's driving
 torque reaching +-F_c). After each step those functions are checked; if one changed sign its
-crossing is located by Brent's method on the exact flow ``expm(M s)`` (to 1e-14 s), the state is
+crossing is located by safeguarded Newton on the exact flow ``expm(M s)`` (to 1e-14 s), the state is
 advanced to it, the mode switched, and the rest of the step taken in the new mode.
 
 Why not fine fixed sub-steps: a reversal that falls inside a sub-step puts the wrong friction
@@ -31,7 +31,6 @@ from collections import deque
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.optimize import brentq
 
 from . import model
 from .model import ActuatorParams, PlantEffects
@@ -217,12 +216,32 @@ class EffectStepper:
         return self._cache[mode]
 
     @staticmethod
-    def _crossing(f, rem: float) -> float:
-        """First time in [0, rem] at which f (>= 0 at 0, < 0 at rem) changes sign, just past it."""
-        if f(0.0) <= 0.0:
-            return 0.0
-        s = brentq(f, 0.0, rem, xtol=_T_TOL)
-        return min(s + 2 * _T_TOL, rem) if f(s) >= 0 else s  # past it, so the new mode holds
+    def _crossing(m: np.ndarray, row: np.ndarray, offset: float, z: np.ndarray, g0: float, g1: float,
+                  rem: float) -> tuple[float, np.ndarray]:
+        """(s, z(s)) just past the first zero of g(s) = row . expm(M s) z + offset in [0, rem].
+
+        g(0) = g0 >= 0 > g1 = g(rem). Newton with the exact slope row . M z(s) from the secant
+        guess, kept inside the bracket (bisection otherwise): 3-4 expm per event, not brentq's ~10.
+        """
+        if g0 <= 0.0:
+            return 0.0, z
+        lo, hi = 0.0, rem
+        s = rem * g0 / (g0 - g1)
+        for _ in range(60):
+            zs = expm(m * s) @ z
+            gs = float(row @ zs) + offset
+            if gs >= 0:
+                lo = s
+            else:
+                hi = s
+            dz = m @ zs
+            slope = float(row @ dz)
+            nxt = s - gs / slope if slope != 0 else 0.5 * (lo + hi)
+            if abs(nxt - s) <= _T_TOL or hi - lo <= _T_TOL:
+                past = s if gs < 0 else min(max(nxt, s) + 2 * _T_TOL, rem)
+                return past, zs + dz * (past - s)  # first order over <= 3e-14 s: exact to rounding
+            s = nxt if lo < nxt < hi else 0.5 * (lo + hi)
+        return s, zs
 
     # -- the step -----------------------------------------------------------------------------
     def step(self, q: np.ndarray, u: np.ndarray, bits: int, phi: np.ndarray,
@@ -246,21 +265,21 @@ class EffectStepper:
         for _ in range(_MAX_EVENTS):
             m, e, d, kinds, z[8], flow = self._flow(mode, phi)
             now = e @ z + d
-            if np.any(now < -_START_TOL):  # the input jumped at the step boundary: switch now
+            if (now < -_START_TOL).any():  # the input jumped at the step boundary: switch now
                 mode = self._transition(mode, kinds[int(np.argmin(now))], z, phi)
                 continue
             rem = self.dt - t
             end = (flow if t == 0.0 else expm(m * rem)) @ z
             g = e @ end + d
-            if not np.any(g < 0):
+            if not (g < 0).any():
                 z = end
                 break
-            first, kind = rem, kinds[0]
+            first, kind, z_first = rem, kinds[0], end
             for i in np.flatnonzero(g < 0):
-                s = self._crossing(lambda s, i=i: float(e[i] @ (expm(m * s) @ z) + d[i]), rem)
+                s, zs = self._crossing(m, e[i], d[i], z, float(now[i]), float(g[i]), rem)
                 if s <= first:
-                    first, kind = s, kinds[i]
-            z = expm(m * first) @ z
+                    first, kind, z_first = s, kinds[i], zs
+            z = z_first.copy()
             t += first
             mode = self._transition(mode, kind, z, phi)
             self.events += 1
