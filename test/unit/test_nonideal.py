@@ -286,7 +286,7 @@ def test_the_realistic_profile_loads_into_the_model():
     ({"gear_efficiency": float("nan")}, ["gear_efficiency", "(0, 1]"]),
     ({"coulomb_friction": [-0.1, 0.0]}, ["coulomb_friction", "[0, inf)", "-0.1"]),
     ({"coulomb_friction": [0.1]}, ["coulomb_friction", "[motor, load]"]),
-    ({"coulomb_friction": "0.1"}, ["coulomb_friction"]),
+    ({"coulomb_friction": "00"}, ["coulomb_friction", "[motor, load]"]),
     ({"torque_lag": -0.001}, ["torque_lag", "[0, inf)", "-0.001"]),
     ({"torque_delay_steps": 1.5}, ["torque_delay_steps", "integer", "1.5"]),
     ({"torque_delay_steps": -1}, ["torque_delay_steps", "[0,"]),

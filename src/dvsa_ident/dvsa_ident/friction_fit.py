@@ -105,6 +105,7 @@ def ringdown_response(t: np.ndarray, inertia: float, damping: float, friction: f
     while s != 0 and ts <= end:
         g = efficiency if y * s < 0 else 1.0 / efficiency  # returning: spring drives the joint
         w2 = stiffness * g / inertia - sigma**2
+        # the optimiser may probe over-damped values: a near-zero omega keeps x(t) finite there
         w = math.sqrt(w2) if w2 > 0 else 1e-9 * math.sqrt(stiffness * g / inertia)
         y_eq = -s * friction / (stiffness * g)
         a = y - y_eq
@@ -119,7 +120,7 @@ def ringdown_response(t: np.ndarray, inertia: float, damping: float, friction: f
 
         tau_end, crossing = tau_v, False
         if efficiency != 1.0 and y * s < 0 and pos(tau_v) * y < 0:
-            tau_end, crossing = _zero_crossing(pos, sigma, w, a, b, c_v, s_v, tau_v, y), True
+            tau_end, crossing = _zero_crossing(pos, sigma, w, c_v, s_v, tau_v, y), True
         i1 = int(np.searchsorted(t, ts + tau_end, side="left"))
         tau = t[i0:i1] - ts
         x[i0:i1] = offset + y_eq + np.exp(-sigma * tau) * (a * np.cos(w * tau) + b * np.sin(w * tau))
@@ -134,8 +135,7 @@ def ringdown_response(t: np.ndarray, inertia: float, damping: float, friction: f
     return x, half, (ts if s == 0 and ts <= end else math.nan)
 
 
-def _zero_crossing(pos, sigma: float, w: float, a: float, b: float, c_v: float, s_v: float,
-                   tau_v: float, y0: float) -> float:
+def _zero_crossing(pos, sigma: float, w: float, c_v: float, s_v: float, tau_v: float, y0: float) -> float:
     """The one root of pos in (0, tau_v) (pos(0) has the sign of y0): safeguarded Newton.
 
     pos is monotonic there (the velocity keeps its sign), so Newton from the middle converges in

@@ -64,7 +64,9 @@ class Actuator:
     effects : non-ideal effects (friction, gear efficiency, lag, delay). With all off (the
         default) a step is exactly today's: exact ZOH, or RK4 with backlash. With any on, the
         event-located exact stepping of :mod:`dvsa_sim.nonideal` runs instead (backlash
-        included, as gap-edge events), and :meth:`step` returns the torques that acted.
+        included, as gap-edge events), and :meth:`step` returns the torques that acted. The
+        effects keep a mode (sliding, stuck, gap zone) read from the state: change the state
+        only through reset, clamp and set_bits, which rebuild it.
     """
 
     def __init__(self, params: ActuatorParams, dt: float = 1e-3, bits: int = 0,

@@ -106,6 +106,8 @@ class PlantEffects:
     def __post_init__(self) -> None:
         fc = self.coulomb_friction
         try:
+            if isinstance(fc, (str, bytes)):
+                raise TypeError
             pair = tuple(float(v) for v in fc)  # type: ignore[union-attr]
         except (TypeError, ValueError):
             raise ConfigError(f"coulomb_friction must be two numbers [motor, load] N*m, got {fc!r}") from None
@@ -119,11 +121,9 @@ class PlantEffects:
         lag = self.torque_lag
         if isinstance(lag, bool) or not isinstance(lag, (int, float)) or not (math.isfinite(lag) and lag >= 0):
             raise ConfigError(f"torque_lag must be in [0, inf) s, got {lag!r}")
-        d = self.torque_delay_steps
-        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or not 0 <= d <= EFFECT_PARAMETERS[
-                "torque_delay_steps"][3]:
-            raise ConfigError(f"torque_delay_steps must be an integer in [0, "
-                              f"{EFFECT_PARAMETERS['torque_delay_steps'][3]}] steps, got {d!r}")
+        d, most = self.torque_delay_steps, EFFECT_PARAMETERS["torque_delay_steps"][3]
+        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or not 0 <= d <= most:
+            raise ConfigError(f"torque_delay_steps must be an integer in [0, {most}] steps, got {d!r}")
         object.__setattr__(self, "gear_efficiency", float(eta))
         object.__setattr__(self, "torque_lag", float(lag))
         object.__setattr__(self, "torque_delay_steps", int(d))
@@ -136,13 +136,7 @@ class PlantEffects:
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> "PlantEffects":
         """PlantEffects from a flat parameter mapping (names of EFFECT_PARAMETERS); other keys ignored."""
-        chosen = {k: values[k] for k in EFFECT_PARAMETERS if k in values}
-        if "coulomb_friction" in chosen and not isinstance(chosen["coulomb_friction"], (str, bytes)):
-            try:
-                chosen["coulomb_friction"] = tuple(chosen["coulomb_friction"])
-            except TypeError:
-                pass  # __post_init__ names the parameter and the valid range
-        return cls(**chosen)
+        return cls(**{k: values[k] for k in EFFECT_PARAMETERS if k in values})
 
 
 def check_bits(bits: object) -> int:
