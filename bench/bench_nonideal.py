@@ -27,7 +27,7 @@ from dvsa_ident.estimator import estimate_log_decrement
 from dvsa_ident.experiment import plan_experiments
 from dvsa_ident.friction_fit import estimate_coulomb_ringdown
 from dvsa_sim.actuator import Actuator
-from dvsa_sim.config import config_dir, node_parameters
+from dvsa_common.config import config_dir, node_parameters
 from dvsa_sim.model import ActuatorParams, PlantEffects
 
 P = ActuatorParams()

@@ -13,7 +13,7 @@ from dvsa_ident.errors import (FitDivergedError, IdentificationError, InvalidTra
 from dvsa_ident.estimator import estimate_log_decrement
 from dvsa_ident.friction_fit import CoulombRingdownEstimate, estimate_coulomb_ringdown, ringdown_response
 from dvsa_sim.actuator import Actuator
-from dvsa_sim.config import config_dir, node_parameters
+from dvsa_common.config import config_dir, node_parameters
 from dvsa_sim.model import ActuatorParams, PlantEffects
 
 P = ActuatorParams()

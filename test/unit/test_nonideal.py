@@ -7,6 +7,7 @@ a wide margin and is the tolerance the exact ZOH path is held to in test_model.p
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -15,9 +16,9 @@ from scipy.integrate import solve_ivp
 
 from dvsa_sim import model
 from dvsa_sim.actuator import Actuator
-from dvsa_sim.config import config_dir, node_parameters
+from dvsa_common.config import config_dir, node_parameters
 from dvsa_sim.errors import ConfigError
-from dvsa_sim.model import EFFECT_PARAMETERS, ActuatorParams, PlantEffects
+from dvsa_sim.model import ActuatorParams, PlantEffects
 
 P = ActuatorParams()
 EXACT = 1e-9  # [rad], see the module docstring
@@ -263,13 +264,15 @@ def test_backlash_with_effects_matches_a_tight_ode_solution():
 
 
 # -- parameters: table, constructor, refusals ----------------------------------------------------
-def test_the_table_declares_every_effect_with_its_default():
-    assert set(EFFECT_PARAMETERS) == {"coulomb_friction", "gear_efficiency", "torque_lag", "torque_delay_steps"}
-    defaults = {name: spec[0] for name, spec in EFFECT_PARAMETERS.items()}
-    assert PlantEffects.from_parameters(defaults) == PlantEffects()
+def test_every_effect_is_described_as_a_parameter_with_its_default_off():
+    fields = {f.name: f for f in dataclasses.fields(PlantEffects)}
+    assert set(fields) == {"coulomb_friction", "gear_efficiency", "torque_lag", "torque_delay_steps"}
+    assert PlantEffects.from_parameters({n: f.default for n, f in fields.items()}) == PlantEffects()
     assert not PlantEffects().enabled
-    for name, (default, description, lo, hi) in EFFECT_PARAMETERS.items():
-        assert "[" in description and lo <= (min(default) if isinstance(default, list) else default) <= hi
+    for f in fields.values():  # description with its unit, and the default inside the stated range
+        lo, hi = f.metadata["minimum"], f.metadata["maximum"]
+        value = min(f.default) if isinstance(f.default, tuple) else f.default
+        assert "[" in f.metadata["description"] and (lo is None or lo <= value) and (hi is None or value <= hi)
 
 
 def test_the_realistic_profile_loads_into_the_model():
@@ -277,7 +280,7 @@ def test_the_realistic_profile_loads_into_the_model():
     eff = PlantEffects.from_parameters(values)
     assert eff.enabled and eff.gear_efficiency < 1 and min(eff.coulomb_friction) > 0
     assert values["encoder_counts"] == 4096 and values["angle_noise"] > 0 and values["backlash"] >= 0
-    assert set(EFFECT_PARAMETERS) <= set(values)
+    assert set(PlantEffects.field_names()) <= set(values)
 
 
 @pytest.mark.parametrize("values, words", [
@@ -300,4 +303,4 @@ def test_bad_effect_values_are_refused_with_name_and_range(values, words):
 
 def test_effects_do_not_touch_the_nominal_model_controllers_read():
     assert model.ActuatorParams.field_names() == ActuatorParams().field_names()
-    assert not set(EFFECT_PARAMETERS) & set(ActuatorParams.field_names())
+    assert not set(PlantEffects.field_names()) & set(ActuatorParams.field_names())

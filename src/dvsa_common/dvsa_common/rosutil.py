@@ -82,7 +82,8 @@ def declare_field(node: Node, cls: type, name: str) -> Any:
     """
     f = {f.name: f for f in dataclasses.fields(cls)}[name]
     meta = f.metadata
-    return declare(node, f.name, f.default, meta.get("description", f.name),
+    default = list(f.default) if isinstance(f.default, tuple) else f.default  # ROS arrays are lists
+    return declare(node, f.name, default, meta.get("description", f.name),
                    minimum=meta.get("minimum"), maximum=meta.get("maximum"))
 
 

@@ -24,7 +24,7 @@ JOINTS = ("motor", "load")
 CLAMP_CHOICES = ("motor", "load", "none")
 
 
-def _param(default: float, description: str, minimum: float | None = None, maximum: float | None = None):
+def _param(default: Any, description: str, minimum: float | None = None, maximum: float | None = None) -> Any:
     """A dataclass field that also describes itself as a node parameter (description, range)."""
     return field(default=default, metadata={"description": description, "minimum": minimum, "maximum": maximum})
 
@@ -73,14 +73,7 @@ class ActuatorParams:
 
 # Non-ideal effects of the plant: name -> (default, description with unit, minimum, maximum).
 # One table for the ROS declaration (plant_node) and for `PlantEffects.from_parameters`.
-EFFECT_PARAMETERS: dict[str, tuple[Any, str, float, float]] = {
-    "coulomb_friction": ([0.0, 0.0], "Coulomb friction torque [motor, load] with stiction [N*m], each >= 0",
-                         0.0, math.inf),
-    "gear_efficiency": (1.0, "efficiency eta of each planetary stage of the spring transmission, "
-                        "by direction of power flow, in (0, 1] [-]", 0.0, 1.0),
-    "torque_lag": (0.0, "first-order time constant of the motor torque T_in [s], >= 0", 0.0, math.inf),
-    "torque_delay_steps": (0, "transport delay of both applied torques [whole steps], >= 0", 0, 10_000),
-}
+TORQUE_DELAY_STEPS_MAX = 10_000
 
 
 @dataclass(frozen=True)
@@ -105,10 +98,16 @@ class PlantEffects:
     torque_delay_steps : whole plant steps by which both applied torques lag their commands.
     """
 
-    coulomb_friction: tuple[float, float] = (0.0, 0.0)
-    gear_efficiency: float = 1.0
-    torque_lag: float = 0.0
-    torque_delay_steps: int = 0
+    # Described as node parameters like ActuatorParams (dvsa_common.rosutil.declare_dataclass);
+    # __post_init__ checks what a ROS range cannot (arrays, the open end of (0, 1]).
+    coulomb_friction: tuple[float, float] = _param(
+        (0.0, 0.0), "Coulomb friction torque [motor, load] with stiction [N*m], each >= 0")
+    gear_efficiency: float = _param(
+        1.0, "efficiency eta of each planetary stage of the spring transmission, by direction of power flow, "
+        "in (0, 1] [-]", 0.0, 1.0)
+    torque_lag: float = _param(0.0, "first-order time constant of the motor torque T_in [s], >= 0", 0.0)
+    torque_delay_steps: int = _param(
+        0, "transport delay of both applied torques [whole steps], >= 0", 0, TORQUE_DELAY_STEPS_MAX)
 
     def __post_init__(self) -> None:
         fc = self.coulomb_friction
@@ -128,7 +127,7 @@ class PlantEffects:
         lag = self.torque_lag
         if isinstance(lag, bool) or not isinstance(lag, (int, float)) or not (math.isfinite(lag) and lag >= 0):
             raise ConfigError(f"torque_lag must be in [0, inf) s, got {lag!r}")
-        d, most = self.torque_delay_steps, EFFECT_PARAMETERS["torque_delay_steps"][3]
+        d, most = self.torque_delay_steps, TORQUE_DELAY_STEPS_MAX
         if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or not 0 <= d <= most:
             raise ConfigError(f"torque_delay_steps must be an integer in [0, {most}] steps, got {d!r}")
         object.__setattr__(self, "gear_efficiency", float(eta))
@@ -142,8 +141,12 @@ class PlantEffects:
 
     @classmethod
     def from_parameters(cls, values: Mapping[str, Any]) -> "PlantEffects":
-        """PlantEffects from a flat parameter mapping (names of EFFECT_PARAMETERS); other keys ignored."""
-        return cls(**{k: values[k] for k in EFFECT_PARAMETERS if k in values})
+        """PlantEffects from a flat parameter mapping (its field names); other keys ignored."""
+        return cls(**{k: values[k] for k in cls.field_names() if k in values})
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
 
 
 def check_bits(bits: object) -> int:
