@@ -13,6 +13,14 @@
     load_damping: 0.1        # B_L [N*m*s/rad]
     torque_limit: 35.0       # saturation of T_in and T_ext [N*m]
     backlash: 0.0            # dead-zone half-width [rad]; 0 = linear, exact ZOH stepping
+    # Non-ideal effects of the plant (the truth only; controllers never read them), all off here;
+    # config/profiles/realistic.yaml turns them on. With all off the plant steps by exact ZOH.
+    coulomb_friction: [0.0, 0.0]  # Coulomb friction with stiction [motor, load] [N*m], >= 0
+    gear_efficiency: 1.0     # eta of each planetary stage, by direction of power flow, in (0, 1]
+    torque_lag: 0.0          # first-order time constant of T_in [s], >= 0
+    torque_delay_steps: 0    # transport delay of both torques [whole steps], 0..10000
+    encoder_counts: 0        # angle sensors quantized to 2*pi/counts (0: ideal)
+    angle_noise: 0.0         # white noise on each measured angle [rad] (0: none)
     # plant (and initial_bits for clutch_manager). Kept under /** on purpose: rclpy lets a
     # node-specific section beat a command-line "-p mode:=lockstep", which would surprise users.
     mode: realtime           # realtime | lockstep

@@ -2,7 +2,7 @@
 # actuator of this size (I_m 0.005, I_L 0.02 kg*m^2, 35 N*m, two planetary stages, 1 kHz drive).
 # Load after config/dvsa.yaml:  --params-file config/dvsa.yaml --params-file config/profiles/realistic.yaml
 # The paper gives none of these numbers: each is an ASSUMPTION, stated with its reasoning, for
-# rehearsing the hardware (parameter table: dvsa_sim.model.EFFECT_PARAMETERS; sensors: plant_node).
+# rehearsing the hardware (the parameters: dvsa_sim.model.PlantEffects; sensors: dvsa_sim.plant.Sensor).
 /**:
   ros__parameters:
     # Coulomb friction [motor, load] N*m, with stiction (static = sliding level). Motor side: a

@@ -17,7 +17,7 @@ import numpy as np
 from .actuator import Actuator, Snapshot
 from .clutch import ClutchPlan
 from .latency import LatencyTracker
-from .model import ActuatorParams
+from .model import ActuatorParams, PlantEffects
 
 
 @dataclass(frozen=True)
@@ -100,11 +100,13 @@ class Plant:
         held and :meth:`step` is called on the plant's own deadlines.
     sensor : the angle sensors (default: ideal).
     backlash_substeps : RK4 sub-steps per step when ``params.backlash > 0``.
+    effects : the non-ideal effects (friction, gear efficiency, torque lag and delay; default: none).
     """
 
     def __init__(self, params: ActuatorParams, dt: float, bits: int = 0, *, command_timeout: float = 0.05,
-                 lockstep: bool = False, sensor: Sensor | None = None, backlash_substeps: int = 20) -> None:
-        self.actuator = Actuator(params, dt, bits=bits, backlash_substeps=backlash_substeps)
+                 lockstep: bool = False, sensor: Sensor | None = None, backlash_substeps: int = 20,
+                 effects: PlantEffects | None = None) -> None:
+        self.actuator = Actuator(params, dt, bits=bits, backlash_substeps=backlash_substeps, effects=effects)
         self.plan = ClutchPlan(bits)
         self.lockstep = lockstep
         self.sensor = sensor or Sensor()

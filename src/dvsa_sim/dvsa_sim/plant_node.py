@@ -25,7 +25,7 @@ from .clutch import plan_from_stamps
 from .commands import order_by_joint
 from .deadline import DeadlineScheduler
 from .errors import DvsaInputError
-from .model import JOINTS, ActuatorParams
+from .model import JOINTS, ActuatorParams, PlantEffects
 from .plant import Event, Plant, Sensor
 
 
@@ -39,6 +39,7 @@ class PlantNode(Node):
         kwargs.setdefault("namespace", names.NAMESPACE)
         super().__init__(names.PLANT, **kwargs)
         params = declare_dataclass(self, ActuatorParams)
+        effects = declare_dataclass(self, PlantEffects)  # the truth only: controllers never read these
         self.mode = declare(self, "mode", "realtime", "realtime: 1 kHz wall clock; lockstep: step per command, publish /clock",
                             choices=("realtime", "lockstep"))
         dt = declare(self, "dt", 0.001, "step [s]", minimum=1e-5, maximum=0.1)
@@ -55,7 +56,8 @@ class PlantNode(Node):
             "subscribers (e.g. 2: controller and recorder), so a fast run loses nothing to discovery", minimum=0)
 
         self.plant = Plant(params, dt, bits, command_timeout=command_timeout, lockstep=self.mode == "lockstep",
-                           sensor=Sensor(encoder_counts, angle_noise, seed), backlash_substeps=substeps)
+                           sensor=Sensor(encoder_counts, angle_noise, seed), backlash_substeps=substeps,
+                           effects=effects)
         self.actuator = self.plant.actuator
         self._lock = threading.RLock()
         self.rejected = 0
@@ -84,7 +86,8 @@ class PlantNode(Node):
         self.get_logger().info(
             f"{self.mode} plant, dt {dt * 1e3:g} ms, bits {bits}, N {params.gear_ratio:g}, K0 {params.k0:g} N*m/rad, "
             f"I_m {params.motor_inertia:g}, I_L {params.load_inertia:g}, B_m {params.motor_damping:g}, "
-            f"B_L {params.load_damping:g}, limit {params.torque_limit:g} N*m, backlash {params.backlash:g} rad")
+            f"B_L {params.load_damping:g}, limit {params.torque_limit:g} N*m, backlash {params.backlash:g} rad"
+            + (f"; non-ideal: {effects}" if effects.enabled else ""))
         if self.mode == "realtime":
             self.plant.start(self.get_clock().now().nanoseconds)
             self._publish()
