@@ -100,7 +100,7 @@ def main() -> None:
     plan = {
         "bench_plant": ["--seconds", "10" if a.quick else "30"],
         "bench_graph": ["--seconds", "15" if a.quick else "60"],
-        "bench_fidelity": [],
+        "bench_fidelity": ["--reps", "1" if a.quick else "3"],
         "bench_estimator": ["--seeds", "5" if a.quick else "20"],
         "bench_identification": ["--no-sweep"] if a.quick else [],
         "bench_control": [],

@@ -44,12 +44,13 @@ BEFORE = {
 
 
 @pytest.mark.parametrize("under, reference, plan", BEFORE)
-def test_lockstep_runs_without_gaps_are_bit_identical_to_before(under, reference, plan):
-    # Exact equality: with no gap, no freeze and no saturation the update runs the same arithmetic
-    # in the same order, so the paper's tables do not move.
+def test_lockstep_runs_without_gaps_are_unchanged_by_the_anti_windup(under, reference, plan):
+    # With no gap, no freeze and no saturation the update runs the same arithmetic as before, so the
+    # paper's tables do not move. 1e-12 relative, not bit equality: simulate() now takes its times
+    # from integer ns stamps as the graph does (k * dt rounds differently in the last bit).
     r = simulate(make_controller("lqr", P, DT, underactuated=under), REFERENCES[reference], PLANS[plan], 3.5)
     m = metrics(r)
-    assert (m.rms_error[0], m.rms_error[1], r.u[1750, 0]) == BEFORE[(under, reference, plan)]
+    assert (m.rms_error[0], m.rms_error[1], r.u[1750, 0]) == pytest.approx(BEFORE[(under, reference, plan)], rel=1e-12)
 
 
 def run_with_watchdog_gap(servo: LqrServo, report: bool, sees_states: bool = True, gap=(1.0, 1.5),

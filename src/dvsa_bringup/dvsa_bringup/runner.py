@@ -130,7 +130,9 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
                 raise Stop()
             if progress is not None:
                 progress(max(0.0, min(1.0, (sup.sim_time - start) / scenario.duration)))
-            return sup.sim_time >= end
+            # 1 us below: a lockstep plant holds exactly at its lockstep_end, whose stamp * 1e-9 may
+            # round a bit below start + duration (it then never steps past it)
+            return sup.sim_time >= end - 1e-6
 
         sup.wait(done, wall_bound(scenario.duration), f"{scenario.name} to reach t = {end:g} s")
         codes = graph.stop(STOP_ORDER)

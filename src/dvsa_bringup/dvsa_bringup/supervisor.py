@@ -10,9 +10,9 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from dvsa_interfaces.msg import ActuatorState, IdentificationResult
 from dvsa_interfaces.srv import ScheduleStiffness, SetStiffness
-from rcl_interfaces.srv import GetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.node import Node
-from rclpy.parameter import parameter_value_to_python
+from rclpy.parameter import Parameter, parameter_value_to_python
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from dvsa_common import names, qos, service
@@ -146,6 +146,14 @@ class Supervisor:
             raise NodeStartError(f"/dvsa/{node} did not report its parameter {name!r}")
         return parameter_value_to_python(reply.values[0])
 
+    def set_parameter(self, node: str, name: str, value: Any, timeout: float = 15.0) -> None:
+        """Set parameter ``name`` of node ``/dvsa/<node>`` (its set_parameters service), or raise."""
+        reply = self.call(SetParameters, f"{node}/set_parameters", timeout,
+                          parameters=[Parameter(name, value=value).to_parameter_msg()])
+        if not reply.results or not reply.results[0].successful:
+            reason = reply.results[0].reason if reply.results else "no result"
+            raise NodeStartError(f"/dvsa/{node} refused {name} = {value!r}: {reason}")
+
     # -- services -------------------------------------------------------------------------------
     def call(self, srv_type: Any, name: str, timeout: float = 15.0, **fields: Any) -> Any:
         client = self._clients.get(name)  # one client per service, kept (dvsa_common.service)
@@ -167,6 +175,9 @@ class Supervisor:
 
     def prepare(self, scenario: Scenario, start: float) -> None:
         """Set the scenario's bits, its schedule (times relative to ``start``) and its reference."""
+        if scenario.mode == "lockstep":
+            # The plant holds at the end: every run records the same steps, whenever the stop comes.
+            self.set_parameter(names.PLANT, "lockstep_end", start + scenario.duration)
         self.call(SetStiffness, names.SET_STIFFNESS, bits=scenario.bits)
         if scenario.schedule:
             self.call(ScheduleStiffness, names.SCHEDULE_STIFFNESS,

@@ -74,6 +74,7 @@ class ControllerNode(Node):
         self.refused_clutch_states = 0
         self.states = 0
         self.answered = 0
+        self._pending: JointState | None = None  # the newest state, unanswered for want of its clutches
         self._command = JointState(name=list(JOINTS))
         self._desired = JointState(name=list(JOINTS))
         self._command_pub = self.create_publisher(JointState, names.TORQUE_COMMAND, qos.STREAM)
@@ -104,8 +105,11 @@ class ControllerNode(Node):
 
     # -- inputs ----------------------------------------------------------------------------------
     def _on_actuator_state(self, msg: ActuatorState) -> None:
-        self.loop.plant_state(to_ns(msg.header.stamp), Clutch(int(msg.bits), np.array(msg.engage_deflection, dtype=float)),
+        stamp_ns = to_ns(msg.header.stamp)
+        self.loop.plant_state(stamp_ns, Clutch(int(msg.bits), np.array(msg.engage_deflection, dtype=float)),
                               msg.watchdog_tripped, msg.motor_clamped, msg.load_clamped)
+        if self._pending is not None and to_ns(self._pending.header.stamp) == stamp_ns:
+            self._answer(self._pending)
 
     def _on_clutch_state(self, msg: ClutchState) -> None:
         try:  # the plant refuses the same plans: one that reached the gain schedule could kill us
@@ -116,6 +120,8 @@ class ControllerNode(Node):
             self.get_logger().warning(f"clutch_state refused, keeping the last valid plan: {exc}")
             return
         self.loop.set_plan(plan)
+        if self._pending is not None:
+            self._answer(self._pending)
 
     def _on_reference(self, data: bytes, latched: bool) -> None:
         if self._references.seen(data, latched, time.monotonic()):
@@ -144,6 +150,11 @@ class ControllerNode(Node):
     def _on_joint_state(self, msg: JointState) -> None:
         msg, passed_over = take_newest(self._joint_sub, msg)
         self.states += 1 + passed_over
+        self._answer(msg)
+
+    def _answer(self, msg: JointState) -> None:
+        """Answer ``msg``, or keep it pending until its clutches are known (actuator_state or plan)."""
+        self._pending = None
         if self._command_pub.get_subscription_count() < self.min_subscribers:
             return  # lockstep: the plant announces the waiting state again
         try:
@@ -153,18 +164,21 @@ class ControllerNode(Node):
             self.get_logger().warning(f"joint state ignored: {exc}", throttle_duration_sec=1.0)
             return
         stamp_ns = to_ns(msg.header.stamp)
-        joining = self.loop.first_stamp_ns is None
         try:  # the plant's applied torques, where a controller re-entering after a gap starts from
             applied = order_by_joint(msg.name, msg.effort, "joint_states effort")
         except DvsaInputError:
             applied = None
+        joining = self.loop.first_stamp_ns is None
         answer = self.loop.answer(stamp_ns, np.array([pos[0], vel[0], pos[1], vel[1]]), applied)
         if answer is None:
+            if self.loop.require_reference and self.loop.holder.trajectory is None:
+                return
+            self._pending = msg
+            if self.loop.clutch is None:  # (later, its actuator_state just came second: the usual case)
+                self.get_logger().info(f"no actuator_state or clutch_state for t = {stamp_ns * 1e-9:.3f} s yet: "
+                                       "answering it once one arrives", throttle_duration_sec=1.0)
             return
-        if self.loop.clutch is None:
-            self.get_logger().warning("no actuator_state or clutch_state yet: commanding zero torque",
-                                      throttle_duration_sec=1.0)
-        elif joining and self.loop.joined_running_plant and self.ramp_time > 0:
+        if joining and self.loop.joined_running_plant and self.ramp_time > 0:
             self.get_logger().info(f"joined a running plant at t = {stamp_ns * 1e-9:.3f} s: integrator at "
                                    f"zero, torque ramped up over {self.ramp_time:g} s")
         torque, ref = answer.torque, answer.reference

@@ -76,7 +76,10 @@ class ControlLoop:
 
     # -- the step -----------------------------------------------------------------------------------
     def clutch_at(self, stamp_ns: int, q: np.ndarray) -> Clutch | None:
-        """The plant's clutches at this stamp: its actuator_state if of this stamp, else the plan (eq. 3)."""
+        """The plant's clutches at this stamp: its actuator_state if of this stamp, else the plan (eq. 3).
+
+        None when neither is known: an older actuator_state may hold another step's bits (a switch).
+        """
         old = self.clutch
         if self._plant_clutch is not None and self._plant_clutch[0] == stamp_ns:
             self.clutch = self._plant_clutch[1]
@@ -84,8 +87,8 @@ class ControlLoop:
             bits = self.plan.bits_at(stamp_ns * 1e-9, tolerance=0.5 * self.dt)
             base = self.clutch or (self._plant_clutch[1] if self._plant_clutch else Clutch(self.plan.bits))
             self.clutch = base if base.bits == bits else base.switched(bits, float(q[0] - q[2]))
-        elif self._plant_clutch is not None:
-            self.clutch = self._plant_clutch[1]
+        else:
+            return None
         if old is not None and self.clutch is not None and old.bits != self.clutch.bits:
             self.controller.on_switch(old, self.clutch, stamp_ns * 1e-9)
         return self.clutch
@@ -104,19 +107,21 @@ class ControlLoop:
         ``applied``: the torques the plant applies now (its joint_states effort), for a
         controller re-entering after a gap.
 
-        None when no answer is due yet (``require_reference`` and no reference). Without any
-        clutch information the answer is zero torque (the caller says so).
+        None when no answer is due yet: ``require_reference`` and no reference, or the clutches of
+        this stamp are not known yet (neither its actuator_state nor a plan): the caller answers it
+        once they arrive. Not a zero torque: in lockstep a zero answer steps the plant, and the
+        first real torque would then count as joining a running plant (the ramp).
         """
         if self.require_reference and self.holder.trajectory is None:
+            return None
+        clutch = self.clutch_at(stamp_ns, q)
+        if clutch is None:
             return None
         if self.latest_ns is not None and stamp_ns > self.latest_ns:
             self.skipped_states += max(0, round((stamp_ns - self.latest_ns) * 1e-9 / self.dt) - 1)
         self.latest_ns = stamp_ns if self.latest_ns is None else max(stamp_ns, self.latest_ns)
         t = stamp_ns * 1e-9
-        ref = self.holder.sample(t, q, self.preview_steps, self.dt)
-        clutch = self.clutch_at(stamp_ns, q)
-        if clutch is None:
-            return Answer(np.zeros(2), ref)
+        ref = self.holder.sample(t, q, self.preview_steps, self.dt)  # sampled when answered: a start of None is now
         s = self._status
         status = PlantStatus(s.watchdog_tripped, s.motor_clamped, s.load_clamped, applied)
         return Answer(self.controller.update(t, q, ref, clutch, status) * self.ramp(stamp_ns), ref)

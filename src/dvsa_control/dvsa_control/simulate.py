@@ -81,7 +81,8 @@ def simulate(controller: Controller, trajectory: CubicTrajectory, plan: ClutchPl
     in_flight: deque[np.ndarray] = deque()
     held = np.zeros(2)
     n = int(round(duration / dt))
-    t = np.arange(n + 1) * dt
+    # As the graph has it: t = stamp_ns * 1e-9 with integer stamps (k * dt rounds differently, e.g. at k = 11).
+    t = np.arange(n + 1) * int(round(dt * 1e9)) * 1e-9
     q, u = np.empty((n + 1, 4)), np.empty((n + 1, 2))
     ref, ref_v, bits = np.empty((n + 1, 2)), np.empty((n + 1, 2)), np.empty(n + 1, dtype=int)
     for k in range(n + 1):

@@ -117,10 +117,16 @@ class Plant:
         self.command: np.ndarray | None = None
         self.command_ns = 0
         self.stale = 0  # lockstep commands that answered another state than the waiting one
+        self.end_ns = 0  # lockstep: hold at the first stamp >= this (0: never), so a run ends on a stamp
 
     @property
     def tripped(self) -> bool:
         return self.watchdog.tripped
+
+    @property
+    def at_end(self) -> bool:
+        """Lockstep: the waiting state is the last one (``end_ns``): commands answering it do not step."""
+        return self.lockstep and self.end_ns > 0 and self.stamp_ns + self.dt_ns // 2 >= self.end_ns
 
     def start(self, stamp_ns: int) -> None:
         """Set the graph time of the current state (realtime: the wall clock at start)."""
@@ -132,11 +138,17 @@ class Plant:
 
         Returns (taken, events). In lockstep a taken command steps the plant at once.
         """
-        stamp_ns = stamp_ns or self.stamp_ns  # an unstamped command (e.g. typed by hand) means "now"
+        if not self.lockstep:
+            stamp_ns = stamp_ns or self.stamp_ns  # an unstamped command (e.g. typed by hand) means "now"
+        # Lockstep takes the stamp as it is: zero is t = 0, not "now". The waiting t = 0 state is
+        # announced again while a controller starts, and a late answer to one of those copies must
+        # not step the plant once more (runs then differed from step 2 on).
         self.latency.command_arrived(stamp_ns, now)
         if self.lockstep:
             if stamp_ns != self.stamp_ns:
                 self.stale += 1
+                return False, []
+            if self.at_end:
                 return False, []
             self.command, self.command_ns = torque, stamp_ns
             return True, self.step()

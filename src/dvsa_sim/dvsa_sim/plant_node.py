@@ -55,10 +55,17 @@ class PlantNode(Node):
             self, "min_subscribers", 0, "lockstep: do not step until joint_states has this many matched "
             "subscribers (e.g. 2: controller and recorder), so a fast run loses nothing to discovery", minimum=0)
 
+        # Settable while running (dvsa sets it per scenario): a run that ends on a stamp, not on whenever
+        # the orchestrator noticed the end and stopped the controller, records the same steps every time.
+        lockstep_end = declare(
+            self, "lockstep_end", 0.0, "lockstep: hold the state at the first stamp >= this [s, graph time] "
+            "(commands answering it do not step; 0: never); a later value resumes", minimum=0.0, read_only=False)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.plant = Plant(params, dt, bits, command_timeout=command_timeout, lockstep=self.mode == "lockstep",
                            sensor=Sensor(encoder_counts, angle_noise, seed), backlash_substeps=substeps,
                            effects=effects)
         self.actuator = self.plant.actuator
+        self.plant.end_ns = int(round(lockstep_end * 1e9))
         self._lock = threading.RLock()
         self.rejected = 0
         self.lockstep_waits = 0
@@ -113,6 +120,17 @@ class PlantNode(Node):
         """One plant step with the held command (or zero), then publish the new state."""
         self._log(self.plant.step())
         self._publish()
+        if self.plant.at_end:
+            self.get_logger().info(f"lockstep_end: holding the state at t = {self.plant.stamp_ns * 1e-9:.3f} s")
+
+    def _on_parameters_set(self, parameters: list[Any]) -> None:
+        for p in parameters:
+            if p.name == "lockstep_end":
+                with self._lock:
+                    held = self.plant.at_end
+                    self.plant.end_ns = int(round(float(p.value) * 1e9))
+                    if held and not self.plant.at_end:
+                        self._publish()  # its answer was taken without stepping: ask for it again
 
     def _publish(self, announce: bool = False) -> None:
         if not announce:
@@ -176,8 +194,8 @@ class PlantNode(Node):
     def _check_lockstep(self) -> None:
         with self._lock:
             now = time.monotonic()
-            if now - self._last_publish < self.ANNOUNCE_PERIOD:
-                return
+            if now - self._last_publish < self.ANNOUNCE_PERIOD or self.plant.at_end:
+                return  # at the end nobody needs to answer: no announce (its answers would vary in number)
             if now - self._waiting_since >= self.lockstep_timeout and not self._timed_out:
                 self._timed_out = True
                 self.lockstep_waits += 1
@@ -201,7 +219,7 @@ class PlantNode(Node):
             if self.plant.lockstep and self._joint_pub.get_subscription_count() < self.min_subscribers:
                 return  # the waiting state is announced again until everyone is matched
             taken, events = self.plant.offer_command(torque, to_ns(msg.header.stamp), time.monotonic())
-            if self.plant.lockstep and taken:
+            if self.plant.lockstep and taken:  # it stepped: publish the new state
                 self._log(events)
                 self._publish()
 
