@@ -21,7 +21,8 @@ from dvsa_common.config import default_parameter_file
 from dvsa_bringup.bag import read_run
 from dvsa_bringup.graph import Graph
 from dvsa_bringup.metrics import missing_steps, percentiles
-from dvsa_bringup.runner import CONTROLLER_EXE, STOP_ORDER, start_base
+from dvsa_bringup.runner import STOP_ORDER, start_base, start_controller
+from dvsa_control import registry
 from dvsa_bringup.scenarios import Scenario, Waypoint
 from dvsa_bringup.supervisor import Supervisor
 
@@ -81,13 +82,13 @@ def run_realtime_graph(run_dir: Path, seconds: float, *, controller: str = "lqr"
     Returns the figures as a JSON-ready dict; the bag stays in ``run_dir/bag``.
     """
     bag = run_dir / "bag"
-    ctrl = CONTROLLER_EXE[controller]
+    ctrl = registry.node_name(controller)
     with Graph(run_dir / "logs") as graph, Supervisor(graph) as sup:
         start_base(graph, sup, "realtime", 7, bag, params_files)
         start = sup.sim_time + 1.0
         total = warmup + seconds + 2.0
         sup.prepare(Scenario("longrun", controller, "realtime", total, 7, (), back_and_forth(total)), start)
-        graph.start(ctrl, ctrl, CONTROLLER_PARAMS, [default_parameter_file(), *params_files])
+        start_controller(graph, controller, CONTROLLER_PARAMS, [default_parameter_file(), *params_files])
         sup.wait(lambda: sup.diagnostic(ctrl, "commands_sent") > 0, 30.0, f"{ctrl} to answer")
         sup.wait(lambda: sup.sim_time >= start + warmup, 30.0 + warmup, "the warm-up")
         pids = {n: p.proc.pid for n, p in graph.nodes.items() if p.proc is not None}

@@ -28,7 +28,7 @@ def trajectory(points: list[tuple[float, float]]) -> JointTrajectory:
     return msg
 
 
-@pytest.mark.parametrize("controller", ["lqr_controller", "ctc_controller"])
+@pytest.mark.parametrize("controller", ["lqr_controller", "ctc_controller", "mpc_controller"])
 @pytest.mark.parametrize("durability", [DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL])
 def test_a_reference_from_a_plain_publisher_is_tracked_in_realtime(ros_context, controller, durability):
     procs = [start("plant"), start("clutch_manager"), start(controller)]

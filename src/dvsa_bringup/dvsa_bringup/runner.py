@@ -98,10 +98,13 @@ def check_external(sup: Supervisor, nodes: Sequence[str], mode: str) -> None:
 
 def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path] = (),
                  stop_flag: threading.Event | None = None, progress: Callable[[float], None] | None = None,
-                 network: bool = False, external: Collection[str] = ()) -> RunResult:
+                 network: bool = False, external: Collection[str] = (),
+                 during: Callable[[Graph, float], None] | None = None) -> RunResult:
     """Run ``scenario`` to its end, recording ``run_dir/bag``; every process is stopped on return.
 
     ``external``: nodes running elsewhere (not the recorder: the bag must be here to analyze).
+    ``during(graph, t)``: called every wait slice with the graph time ``t`` [s] from the scenario's
+    start (tests and benchmarks inject faults with it).
     """
     if "recorder" in external:
         raise ValueError("run_scenario records its own bag: the recorder cannot be external")
@@ -109,20 +112,25 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
     ctrl = registry.node_name(scenario.controller)
     with Graph(run_dir / "logs", network) as graph, Supervisor(graph, external) as sup:
         start_base(graph, sup, scenario.mode, scenario.bits, bag, params_files, external=external)
-        if scenario.mode != "lockstep":
-            start = sup.sim_time + 1.0
-        else:
+        files = [default_parameter_file(), *params_files]
+        realtime = scenario.mode != "lockstep"
+        if not realtime:
             # A local plant starts at 0; an external one holds where it stopped (0 when fresh).
             start = max(0.0, sup.sim_time) if "plant" in external else 0.0
-        sup.prepare(scenario, start)
-        files = [default_parameter_file(), *params_files]
+            sup.prepare(scenario, start)
         if ctrl not in external:
-            # min_subscribers: answer only once plant and recorder both hear the commands.
-            start_controller(graph, scenario.controller, {"min_subscribers": 2, "require_reference": True,
+            # min_subscribers: answer only once plant and recorder both hear the commands. Lockstep: answer
+            # no state before the reference (the plant waits for it); realtime: hold position until then.
+            start_controller(graph, scenario.controller, {"min_subscribers": 2, "require_reference": not realtime,
                                                           **scenario.extra_parameters, **sim_params(scenario.mode)}, files)
         else:
             sup.wait_nodes([ctrl])
             check_external(sup, [ctrl], scenario.mode)
+        if realtime:
+            # The wall clock runs: start the move only once the controller answers (its start-up takes seconds).
+            sup.wait(lambda: sup.diagnostic(ctrl, "commands_sent") > 0, 60.0, f"{ctrl} to answer the plant")
+            start = sup.sim_time + 1.0
+            sup.prepare(scenario, start)
         end = start + scenario.duration
 
         def done() -> bool:
@@ -130,6 +138,8 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
                 raise Stop()
             if progress is not None:
                 progress(max(0.0, min(1.0, (sup.sim_time - start) / scenario.duration)))
+            if during is not None:
+                during(graph, sup.sim_time - start)
             # 1 us below: a lockstep plant holds exactly at its lockstep_end, whose stamp * 1e-9 may
             # round a bit below start + duration (it then never steps past it)
             return sup.sim_time >= end - 1e-6
