@@ -6,6 +6,10 @@ and identifies the free side's inertia and damping from its ringdown:
 - ``motor`` side: load clamped, identifies I_m and B_m (the paper's first test, Table 2);
 - ``load`` side: motor clamped, identifies I_L and B_L (the second test, Table 3).
 
+Three estimators run on every trace: the paper's log decrement, a sine fit, and ``coulomb_fit``
+(:mod:`dvsa_ident.friction_fit`), which also identifies the Coulomb friction F_c and gives
+confidence intervals; it is told the gear efficiency and the encoder count when they are known.
+
 This module plans the experiments (sides x stiffness bits x initial conditions) and validates
 them, runs both estimators on a recorded trace, computes relative errors against the truth,
 aggregates the successful results over the configurations and writes them as a ROS parameter
@@ -31,12 +35,14 @@ from numpy.typing import ArrayLike
 
 from .errors import IdentificationError, OutputError, PlanError
 from .estimator import RingdownEstimate, estimate_log_decrement, estimate_sine_fit
+from .friction_fit import CoulombRingdownEstimate, estimate_coulomb_ringdown
 
 SIDES = ("motor", "load")
 CLAMPED = {"motor": "load", "load": "motor"}  # the joint held during each side's experiment
 PARAMETERS = {"motor": ("motor_inertia", "motor_damping"), "load": ("load_inertia", "load_damping")}
 SYMBOLS = {"motor": ("I_m", "B_m"), "load": ("I_L", "B_L")}
-METHODS = ("log_decrement", "sine_fit")
+METHODS = ("log_decrement", "sine_fit", "coulomb_fit")
+FRICTION_METHOD = "coulomb_fit"  # the one estimator that identifies F_c (and gives intervals)
 DEFAULT_BITS = (1, 2, 3, 4, 5, 6, 7)
 MAX_INITIAL_CONDITION = 0.3  # [rad] paper 5.1: "various values of ICs (less than 0.3 rad)"
 NO_SPRING = ("bits 0 engages no spring: no ringdown, I and B cannot be identified this way "
@@ -174,16 +180,19 @@ class Outcome:
 
     ``estimate`` is None when the experiment or the estimator failed; ``message`` says why,
     or summarises the numbers. ``stiffness`` is N*K_eq [N*m/rad], ``k_eq`` = bits*K0.
+    ``coulomb_friction_error`` is F_c's signed relative error (NaN unless ``coulomb_fit`` ran
+    with a known, nonzero friction truth).
     """
 
     experiment: Experiment
     method: str
     k_eq: float
     stiffness: float
-    estimate: RingdownEstimate | None
+    estimate: RingdownEstimate | CoulombRingdownEstimate | None
     inertia_error: float = math.nan
     damping_error: float = math.nan
     message: str = ""
+    coulomb_friction_error: float = math.nan
 
     @property
     def success(self) -> bool:
@@ -202,7 +211,9 @@ class Outcome:
         return self.experiment.initial_condition
 
     def _est(self, name: str) -> float:
-        return float(getattr(self.estimate, name)) if self.estimate is not None else math.nan
+        # NaN for what this estimator does not give (the log decrement has no F_c, the fit no
+        # measured period): every Outcome has the same fields.
+        return float(getattr(self.estimate, name, math.nan)) if self.estimate is not None else math.nan
 
     @property
     def inertia(self) -> float:
@@ -213,8 +224,18 @@ class Outcome:
         return self._est("damping")
 
     @property
+    def coulomb_friction(self) -> float:
+        """F_c [N*m] (``coulomb_fit`` only; NaN otherwise)."""
+        return self._est("coulomb_friction")
+
+    @property
     def cycles(self) -> int:
-        return int(self.estimate.cycles) if self.estimate is not None else 0
+        """Complete cycles used (``coulomb_fit``: half cycles fitted // 2)."""
+        if self.estimate is None:
+            return 0
+        if isinstance(self.estimate, CoulombRingdownEstimate):
+            return int(self.estimate.half_cycles) // 2
+        return int(self.estimate.cycles)
 
     def as_dict(self) -> dict[str, Any]:
         """The fields of dvsa_interfaces/IdentificationResult (without the header) plus ``index``."""
@@ -227,6 +248,9 @@ class Outcome:
             "log_decrement": self._est("log_decrement"), "cycles": self.cycles,
             "inertia": self.inertia, "damping": self.damping,
             "inertia_error": self.inertia_error, "damping_error": self.damping_error,
+            "coulomb_friction": self.coulomb_friction, "coulomb_friction_error": self.coulomb_friction_error,
+            "inertia_ci": self._est("inertia_ci"), "damping_ci": self._est("damping_ci"),
+            "coulomb_friction_ci": self._est("coulomb_friction_ci"),
             "success": e is not None, "message": self.message,
         }
 
@@ -246,8 +270,9 @@ def failed(experiment: Experiment, reason: str, gear_ratio: float, k0: float,
 
 
 def identify(experiment: Experiment, t: ArrayLike, x: ArrayLike, gear_ratio: float, k0: float,
-             truth: tuple[float, float] | None = None, *, min_cycles: int = 3) -> list[Outcome]:
-    """Run both estimators on one recorded ringdown; an estimator that fails says why.
+             truth: tuple[float, float] | None = None, *, min_cycles: int = 3, efficiency: float = 1.0,
+             resolution: float = 0.0, friction_truth: float | None = None) -> list[Outcome]:
+    """Run the three estimators on one recorded ringdown; an estimator that fails says why.
 
     Parameters
     ----------
@@ -257,12 +282,15 @@ def identify(experiment: Experiment, t: ArrayLike, x: ArrayLike, gear_ratio: flo
     truth : (I, B) of the free side to compute relative errors against, or None.
     min_cycles : fewest usable complete cycles the estimators accept (3: eq. 10 needs m >= 1,
         and a few cycles keep noise and quantisation at bay).
+    efficiency : gear efficiency eta in (0, 1] the ``coulomb_fit`` assumes (1: no gear loss).
+    resolution : encoder count [rad] (2 pi / counts) the ``coulomb_fit`` models, 0 if none.
+    friction_truth : F_c of the free side [N*m] for ``coulomb_fit``'s F_c error, or None.
 
     Returns
     -------
     list of Outcome
-        ``[log_decrement, sine_fit]``. Never raises IdentificationError: a trace with NaN,
-        too few cycles or K_eq = 0 gives ``success = False`` and the estimator's message.
+        ``[log_decrement, sine_fit, coulomb_fit]``. Never raises IdentificationError: a trace
+        with NaN, too few cycles or K_eq = 0 gives ``success = False`` and the estimator's message.
     """
     k_eq, stiffness = stiffness_of(experiment.bits, gear_ratio, k0)
     if not experiment.runnable:
@@ -270,19 +298,31 @@ def identify(experiment: Experiment, t: ArrayLike, x: ArrayLike, gear_ratio: flo
     inertia_true, damping_true = truth if truth is not None else (None, None)
     outcomes: list[Outcome] = []
     log_dec: RingdownEstimate | None = None
+    sym_i, sym_b = SYMBOLS[experiment.side]
     for method in METHODS:
         try:
             if method == "log_decrement":
                 est = log_dec = estimate_log_decrement(t, x, stiffness, min_cycles=min_cycles)
-            else:
+            elif method == "sine_fit":
                 est = estimate_sine_fit(t, x, stiffness, initial=log_dec)
+            else:
+                est = estimate_coulomb_ringdown(t, x, stiffness, efficiency=efficiency, resolution=resolution)
         except IdentificationError as exc:
             outcomes.append(Outcome(experiment, method, k_eq, stiffness, None,
                                     message=f"{experiment.describe()}: {method}: {exc}"))
             continue
         ei, eb = relative_error(est.inertia, inertia_true), relative_error(est.damping, damping_true)
-        sym_i, sym_b = SYMBOLS[experiment.side]
         errs = "" if math.isnan(ei) else f" (errors {100 * ei:+.2g} %, {100 * eb:+.2g} %)"
+        if isinstance(est, CoulombRingdownEstimate):
+            ef = relative_error(est.coulomb_friction, friction_truth)
+            ferr = "" if math.isnan(ef) else f" ({100 * ef:+.2g} %)"
+            outcomes.append(Outcome(
+                experiment, method, k_eq, stiffness, est, ei, eb,
+                f"{method}: {sym_i} = {est.inertia:.6g} +- {est.inertia_ci:.2g} kg*m^2, {sym_b} = "
+                f"{est.damping:.6g} +- {est.damping_ci:.2g} N*m*s/rad{errs}, F_c = {est.coulomb_friction:.4g} "
+                f"+- {est.coulomb_friction_ci:.2g} N*m{ferr} ({100 * est.confidence:g} % CI, eta "
+                f"{est.efficiency:g}, {est.half_cycles} half cycles)", ef))
+            continue
         outcomes.append(Outcome(
             experiment, method, k_eq, stiffness, est, ei, eb,
             f"{method}: {sym_i} = {est.inertia:.6g} kg*m^2, {sym_b} = {est.damping:.6g} N*m*s/rad "

@@ -62,6 +62,13 @@ class IdentifierNode(Node):
                                      "services and topics before a run", minimum=0.0)
         self.record_timeout = declare(self, "record_timeout", 60.0, "wall seconds allowed per recorded "
                                       "ringdown", minimum=0.01)
+        # Known like the stiffness (catalogue), for coulomb_fit; the plant's profile file sets them too.
+        efficiency = declare(self, "gear_efficiency", 1.0, "gear stage efficiency eta the coulomb_fit assumes, "
+                             "in (0, 1] [-]", 0.0, 1.0)
+        counts = declare(self, "encoder_counts", 0, "encoder counts per revolution the coulomb_fit models "
+                         "(0: angles not quantised)", minimum=0)
+        friction = declare(self, "coulomb_friction", [0.0, 0.0], "true [motor, load] Coulomb friction [N*m] "
+                           "for coulomb_fit's F_c errors (all 0: no F_c error reported)")
         self.truth_known = declare(self, "truth_known", True, "the physics parameters are the truth: "
                                    "report relative errors against them (else NaN)")
         try:
@@ -73,7 +80,8 @@ class IdentifierNode(Node):
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
         self.runs: list[RunReport] = []
-        self.settings = Settings(self.record_duration, self.min_cycles, self.truth_known)
+        self.settings = Settings(self.record_duration, self.min_cycles, self.truth_known, float(efficiency),
+                                 int(counts), tuple(map(float, friction)) if any(friction) else None)
 
         self._command = JointState(name=list(JOINTS), effort=[0.0, 0.0])
         self._command_pub = self.create_publisher(JointState, names.TORQUE_COMMAND, qos.COMMAND)
@@ -189,8 +197,10 @@ class IdentifierNode(Node):
             d["method"], d["message"], d["success"]
         msg.cycles = int(d["cycles"])
         for key in ("k_eq", "initial_condition", "damped_period", "damped_frequency", "natural_frequency",
-                    "damping_ratio", "log_decrement", "inertia", "damping", "inertia_error", "damping_error"):
-            setattr(msg, key, float(d[key]))
+                    "damping_ratio", "log_decrement", "inertia", "damping", "inertia_error", "damping_error",
+                    "coulomb_friction", "coulomb_friction_error", "inertia_ci", "damping_ci", "coulomb_friction_ci"):
+            if hasattr(msg, key):  # interfaces built before the coulomb_fit fields
+                setattr(msg, key, float(d[key]))
         return msg
 
     def _log_outcomes(self, exp: Experiment, outcomes: list[Outcome]) -> None:

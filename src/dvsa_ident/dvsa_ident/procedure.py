@@ -63,6 +63,10 @@ class Settings:
     record_duration: float = 3.0  # [s of graph time] per ringdown
     min_cycles: int = 3
     truth_known: bool = True      # params are the truth: report relative errors against them
+    # What coulomb_fit is told (catalogue values, known like the stiffness): eta and the encoder.
+    gear_efficiency: float = 1.0  # (0, 1]
+    encoder_counts: int = 0       # counts per revolution; 0: angles not quantised
+    coulomb_friction: tuple[float, float] | None = None  # [motor, load] N*m truth for F_c errors
 
 
 def run_experiment(port: ActuatorPort, exp: Experiment, params: ActuatorParams, settings: Settings,
@@ -79,11 +83,15 @@ def run_experiment(port: ActuatorPort, exp: Experiment, params: ActuatorParams, 
         t, x = port.ringdown(exp.side, exp.reset_position, settings.record_duration)
     except ExperimentError as exc:
         return failed(exp, str(exc), params.gear_ratio, params.k0)
-    truth = None
+    truth, friction = None, None
     if settings.truth_known:
         i_name, b_name = PARAMETERS[exp.side]
         truth = (getattr(params, i_name), getattr(params, b_name))
-    return identify(exp, t, x, params.gear_ratio, params.k0, truth, min_cycles=settings.min_cycles)
+        if settings.coulomb_friction is not None:
+            friction = settings.coulomb_friction[SIDES.index(exp.side)]
+    resolution = 2 * np.pi / settings.encoder_counts if settings.encoder_counts else 0.0
+    return identify(exp, t, x, params.gear_ratio, params.k0, truth, min_cycles=settings.min_cycles,
+                    efficiency=settings.gear_efficiency, resolution=resolution, friction_truth=friction)
 
 
 def run_plan(port: ActuatorPort, plan: Sequence[Experiment], params: ActuatorParams, settings: Settings,

@@ -4,7 +4,7 @@ std_msgs/Header header
 string side
 uint8 bits
 float64 k_eq
-# Estimator that produced the numbers ("log_decrement" or "sine_fit")
+# Estimator that produced the numbers ("log_decrement", "sine_fit" or "coulomb_fit")
 string method
 # Initial deflection of the released joint [rad]
 float64 initial_condition
@@ -23,3 +23,10 @@ float64 damping_error
 # False when the experiment failed; message says why
 bool success
 string message
+# coulomb_fit only (NaN for the other estimators): Coulomb friction F_c [N*m], its relative error,
+# and the half-widths of the 95 % confidence intervals of I, B and F_c (same units)
+float64 coulomb_friction
+float64 coulomb_friction_error
+float64 inertia_ci
+float64 damping_ci
+float64 coulomb_friction_ci
