@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Sequence
 
 from dvsa_common import names
+from dvsa_common.config import config_dir
 from dvsa_common.rosutil import keep_dds_local
 from dvsa_control import registry
 
@@ -38,17 +39,20 @@ def parser() -> argparse.ArgumentParser:
     up.add_argument("--mode", default="realtime", help=f"one of {', '.join(MODES)}")
     up.add_argument("--params-file", type=Path, action="append", default=[],
                     help="extra ROS parameter file(s), e.g. the identifier's output")
+    add_profile_option(up)
     add_graph_options(up)
     sc = sub.add_parser("scenario", help="run one scenario of config/scenarios.yaml, record it, analyze it")
     sc.add_argument("name")
     sc.add_argument("--scenarios", type=Path, default=None, help="scenario file (default: config/scenarios.yaml)")
     sc.add_argument("--params-file", type=Path, action="append", default=[])
+    add_profile_option(sc)
     add_graph_options(sc)
     pa = sub.add_parser("paper", help="the main job: identification, the control scenarios, figures, report.md")
     pa.add_argument("--scenarios", type=Path, default=None)
     pa.add_argument("--only", nargs="*", default=None, help="run only these scenarios of the paper list")
     pa.add_argument("--record-duration", type=float, default=None, help="ringdown length per experiment [s]")
     pa.add_argument("--bits", type=int, nargs="*", default=None, help="bits levels to identify (default 1..7)")
+    add_profile_option(pa, " (the report then shows the ideal run beside it)")
     an = sub.add_parser("analyze", help="metrics and figures of a bag recorded by the graph")
     an.add_argument("bag", type=Path)
     an.add_argument("--out", type=Path, default=None, help="where to write metrics.json and figures")
@@ -56,6 +60,27 @@ def parser() -> argparse.ArgumentParser:
 
     add_study_parser(sub)
     return p
+
+
+def profiles() -> tuple[str, ...]:
+    """The profiles of ``config/profiles/`` (file stems), sorted."""
+    return tuple(sorted(f.stem for f in (config_dir() / "profiles").glob("*.yaml")))
+
+
+def add_profile_option(p: argparse.ArgumentParser, more: str = "") -> None:
+    p.add_argument("--profile", default=None, metavar="NAME",
+                   help="load config/profiles/NAME.yaml after config/dvsa.yaml for every node, e.g. realistic"
+                        f" (non-ideal plant){more}")
+
+
+def profile_file(name: str | None) -> list[Path]:
+    """``[config/profiles/NAME.yaml]`` (empty for no profile); an unknown NAME is refused with the list."""
+    if name is None:
+        return []
+    path = config_dir() / "profiles" / f"{name}.yaml"
+    if not path.is_file():
+        raise UsageError(f"unknown profile {name!r}; valid: {', '.join(profiles()) or 'none in ' + str(path.parent)}")
+    return [path.resolve()]
 
 
 def add_graph_options(p: argparse.ArgumentParser) -> None:
@@ -103,16 +128,17 @@ def dispatch(args: argparse.Namespace) -> int:
         if args.mode not in MODES:
             raise UsageError(f"unknown mode {args.mode!r}; valid: {', '.join(MODES)}")
         external = check_external(args.external, args.controller, "up")
-        files = [check_file(f) for f in args.params_file]
+        files = [*profile_file(args.profile), *(check_file(f) for f in args.params_file)]
         run_dir = new_run_dir(args.runs, f"up-{args.controller}")
         return runner.run_up(args.controller, args.mode, run_dir, files, args.network, print, external)
     if args.command == "scenario":
         scenario = scenarios.get(args.name, args.scenarios)
         external = check_external(args.external, scenario.controller, "scenario")
-        files = [check_file(f) for f in args.params_file]
+        files = [*profile_file(args.profile), *(check_file(f) for f in args.params_file)]
         run_dir = new_run_dir(args.runs, scenario.name)
         elsewhere = f"; external: {', '.join(external)}" if external else ""
-        print(f"running {scenario.name} ({scenario.controller}, {scenario.mode}, {scenario.duration:g} s{elsewhere})"
+        profile = f", profile {args.profile}" if args.profile else ""
+        print(f"running {scenario.name} ({scenario.controller}, {scenario.mode}, {scenario.duration:g} s{profile}{elsewhere})"
               f" -> {run_dir}")
         flag = threading.Event()
         restore = runner.on_signals(flag)
@@ -129,6 +155,7 @@ def dispatch(args: argparse.Namespace) -> int:
         print(f"bag: {result.bag}\nmetrics and figures: {run_dir}")
         return 0
     if args.command == "paper":
+        profile_file(args.profile)  # refuse an unknown one before anything starts
         return run_paper(args)
     if args.command == "study":
         from .study import run as run_study

@@ -139,13 +139,16 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
 
 def run_identification(run_dir: Path, output: Path, params: dict[str, Any] | None = None,
                        progress: Callable[[float], None] | None = None, expected: int = 14,
-                       stop_flag: threading.Event | None = None) -> tuple[RunResult, list[Any]]:
-    """Plant (lockstep), clutch manager, recorder and the identifier until it wrote ``output``."""
+                       stop_flag: threading.Event | None = None,
+                       params_files: Sequence[Path] = ()) -> tuple[RunResult, list[Any]]:
+    """Plant (lockstep), clutch manager, recorder and the identifier until it wrote ``output``.
+
+    ``params_files`` (e.g. a profile) load after config/dvsa.yaml for every node."""
     bag = run_dir / "bag"
     with Graph(run_dir / "logs") as graph, Supervisor(graph) as sup:
-        start_base(graph, sup, "lockstep", 0, bag, ())
+        start_base(graph, sup, "lockstep", 0, bag, params_files)
         graph.start("identifier", "identifier", {"output": str(output), **sim_params("lockstep"), **(params or {})},
-                    [default_parameter_file()])
+                    [default_parameter_file(), *params_files])
 
         def done() -> bool:
             if stop_flag is not None and stop_flag.is_set():

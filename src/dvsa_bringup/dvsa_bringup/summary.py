@@ -9,11 +9,15 @@ import math
 from typing import Any, Sequence
 
 import numpy as np
+from dvsa_sim import model
+from dvsa_sim import power as _power
+from dvsa_sim.config import load_actuator_params
 from dvsa_sim.model import JOINTS as AXES
+from dvsa_sim.model import ActuatorParams
 
 from .bag import Run
 from .errors import MetricsError
-from .metrics import (answer_latency, energy, interarrival, mean_power, missing_steps, peak_abs, percentiles,
+from .metrics import (answer_latency, energy, interarrival, missing_steps, peak_abs, percentiles,
                       saturation_time, settling, switches, tracking_error)
 
 TORQUES = ("T_in", "T_ext")  # the inputs acting on AXES, in that order (paper eq. 1)
@@ -38,8 +42,34 @@ def _per_axis(values: np.ndarray, names: Sequence[str] = AXES) -> dict[str, floa
     return {n: float(v) for n, v in zip(names, np.asarray(values, dtype=float).reshape(-1))}
 
 
+def move_window(t: np.ndarray, desired: np.ndarray) -> float:
+    """Duration of the reference's move [s]: from its first sample to the last one that changes."""
+    if len(t) < 2:
+        return math.nan
+    moving = np.flatnonzero(np.any(np.diff(desired, axis=0) != 0, axis=1))
+    return float(t[moving[-1] + 1] - t[0]) if moving.size else math.nan
+
+
+def released_energy(act: Any, params: ActuatorParams) -> list[dict[str, Any]]:
+    """Energy stored in the springs that disengage at each switch [J], from the last state before it.
+
+    Spring n of a disengaging clutch holds ``0.5 N k_n (d - phi_n)^2`` (d the deflection, phi_n its
+    rest deflection, eq. 3); the model drops it at the switch.
+    """
+    out = []
+    bits = np.asarray(act.bits, dtype=int)
+    for i in np.flatnonzero(np.diff(bits) != 0):
+        old, new = int(bits[i]), int(bits[i + 1])
+        gone = [a and not b for a, b in zip(model.engaged(old), model.engaged(new))]
+        k = model.spring_stiffnesses(old, params.k0)
+        stretch = float(act.deflection[i]) - np.asarray(act.engage_deflection[i], dtype=float)
+        e = 0.5 * params.gear_ratio * float(np.sum(np.where(gone, k * stretch ** 2, 0.0)))
+        out.append({"t_s": float(act.t[i + 1]), "from": old, "to": new, "released_J": e})
+    return out
+
+
 def summarize(run: Run, torque_limit: float = 35.0, band_fraction: float = 0.02,
-              saturation_eps: float = 1e-6) -> dict[str, Any]:
+              saturation_eps: float = 1e-6, params: ActuatorParams | None = None) -> dict[str, Any]:
     """Every metric of a :class:`~dvsa_bringup.bag.Run` as a JSON-ready dict (None for "not available").
 
     Parameters
@@ -48,6 +78,7 @@ def summarize(run: Run, torque_limit: float = 35.0, band_fraction: float = 0.02,
     torque_limit : saturation of T_in and T_ext [N*m] (35 in the paper).
     band_fraction : settling band as a fraction of each joint's move (0.02: 2 %).
     saturation_eps : a torque counts as saturated when |T| >= limit - eps [N*m].
+    params : the springs (N, K0) for the energy released at a disengagement; config/dvsa.yaml's if None.
     """
     js, cmd, des, act = run.joint_states, run.torque_command, run.desired, run.actuator_state
     out: dict[str, Any] = {
@@ -84,9 +115,16 @@ def summarize(run: Run, torque_limit: float = 35.0, band_fraction: float = 0.02,
             "commanded_peak_Nm": _per_axis(peak_abs(cmd.effort), TORQUES) if len(cmd) else None,
         }
         T, w = np.nan_to_num(js.effort), np.nan_to_num(js.velocity)
-        e, p = energy(js.t, T, w), mean_power(js.t, T, w)
-        out["power"] = {axis: {"mean_power_W": p[k], "energy_J": e[k]} for k, axis in enumerate(AXES)}
-        out["power"]["total"] = {"mean_power_W": float(np.sum(p)), "energy_J": float(np.sum(e))}
+        # Table 4 averages over the trajectory (3 s), not the recorded run (3.5 s): dvsa_sim.power's window.
+        window = move_window(des.t, des.position) if len(des) else math.nan
+        e = energy(js.t, T, w)
+        p = _power.mean_power(js.t, T, w, window if math.isfinite(window) else None)
+        wk = _power.signed_work(js.t, T, w)
+        out["power"] = {axis: {"mean_power_W": p[k], "energy_J": e[k], "signed_work_J": wk[k]}
+                        for k, axis in enumerate(AXES)}
+        out["power"]["total"] = {"mean_power_W": float(np.sum(p)), "energy_J": float(np.sum(e)),
+                                 "signed_work_J": float(np.sum(wk))}
+        out["power"]["window_s"] = window if math.isfinite(window) else float(js.t[-1] - js.t[0])
     # Stiffness
     if len(act):
         out["stiffness"] = {
@@ -95,6 +133,7 @@ def summarize(run: Run, torque_limit: float = 35.0, band_fraction: float = 0.02,
             "watchdog_tripped_fraction": float(np.mean(act.watchdog_tripped)),
             "late_steps": int(act.late_steps[-1]), "skipped_steps": int(act.skipped_steps[-1]),
             "rejected_commands": int(act.rejected_commands[-1]),
+            "released": released_energy(act, params or load_actuator_params()),
         }
     # Timing: rate and gaps from arrivals (log) and from stamps; command latency
     timing: dict[str, Any] = {}

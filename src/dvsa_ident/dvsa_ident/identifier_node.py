@@ -20,10 +20,10 @@ import threading
 from typing import Any
 
 from dvsa_common import names, qos
-from dvsa_common.rosutil import declare, declare_dataclass, from_ns, run_node, to_ns
+from dvsa_common.rosutil import declare, declare_dataclass, declare_field, from_ns, run_node, to_ns
 from dvsa_control import registry
 from dvsa_interfaces.msg import ActuatorState, IdentificationResult
-from dvsa_sim.model import JOINTS, ActuatorParams, bits_label
+from dvsa_sim.model import JOINTS, ActuatorParams, PlantEffects, bits_label
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -63,12 +63,10 @@ class IdentifierNode(Node):
         self.record_timeout = declare(self, "record_timeout", 60.0, "wall seconds allowed per recorded "
                                       "ringdown", minimum=0.01)
         # Known like the stiffness (catalogue), for coulomb_fit; the plant's profile file sets them too.
-        efficiency = declare(self, "gear_efficiency", 1.0, "gear stage efficiency eta the coulomb_fit assumes, "
-                             "in (0, 1] [-]", 0.0, 1.0)
+        efficiency = declare_field(self, PlantEffects, "gear_efficiency")
         counts = declare(self, "encoder_counts", 0, "encoder counts per revolution the coulomb_fit models "
                          "(0: angles not quantised)", minimum=0)
-        friction = declare(self, "coulomb_friction", [0.0, 0.0], "true [motor, load] Coulomb friction [N*m] "
-                           "for coulomb_fit's F_c errors (all 0: no F_c error reported)")
+        friction = declare_field(self, PlantEffects, "coulomb_friction")  # the truth for F_c errors (0: none)
         self.truth_known = declare(self, "truth_known", True, "the physics parameters are the truth: "
                                    "report relative errors against them (else NaN)")
         try:
