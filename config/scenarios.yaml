@@ -139,5 +139,6 @@ scenarios:
       - {time: 0.0, motor: 0.0, load: 0.0}
       - {time: 0.5, motor: 2.0, load: 2.0}
 
-paper: [paper-lqr-bits7, paper-lqr-switching, paper-ctc-bits7, paper-ctc-switching,
-        deflection-lqr-bits7, deflection-lqr-switching, deflection-ctc-bits7, deflection-ctc-switching]
+paper: [paper-lqr-bits7, paper-lqr-switching, paper-ctc-bits7, paper-ctc-switching, paper-mpc-bits7, paper-mpc-switching,
+        deflection-lqr-bits7, deflection-lqr-switching, deflection-ctc-bits7, deflection-ctc-switching,
+        deflection-mpc-bits7, deflection-mpc-switching, saturation-lqr-bits7, saturation-ctc-bits7, saturation-mpc-bits7]

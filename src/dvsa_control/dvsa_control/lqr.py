@@ -9,8 +9,10 @@ of ``dt`` (zero-order hold), so the design is the discrete one of what actually 
 
 and ``K_hat = [K, -K_I] = control.dlqr(Phi, Gamma, Q, R)`` on that augmented pair. Since
 ``dt * sum(z'Qz + u'Ru)`` approximates the paper's ``integral(z'Qz + u'Ru) dt``, Q and R mean what
-they mean in eq. 23, and the gains tend to ``lqr``'s as dt -> 0; unlike a continuous design,
-this one is stable by construction at the actual 1 kHz rate.
+they mean in eq. 23, and the gains tend to ``lqr``'s as dt * |s| -> 0 for the fastest pole s. At
+1 kHz they do not: the continuous design's fastest pole is 438 rad/s (dt * |s| = 0.44, bits 7),
+and the dlqr gains are markedly lower (motor-row entries 30-40 % below ``lqr``'s, the gain matrix's
+norm 27 %). Unlike a continuous design, this one is stable by construction at the actual rate.
 
 The spring preload ``c = preload_torque(bits, phi)`` (rest deflections, eq. 3) is compensated
 so the design model is exact after a switch: fully actuated, ``u += [-c, +c]``; underactuated,

@@ -162,3 +162,41 @@ def error_growth_table(settings: Mapping[str, Iterable[Any]]) -> str:
                     row += f" | x{b / a:.3g}" if a and math.isfinite(a) and math.isfinite(b) else " | n/a"
                 lines.append(row + " |")
     return "\n".join(lines)
+
+
+def _row_errors(records: list[dict[str, Any]], side: str, method: str, bits: int, key: str) -> str:
+    ok = [r for r in records if r["side"] == side and r["method"] == method and r["bits"] == bits and r["success"]]
+    if not ok:
+        return "failed" if any(r["side"] == side and r["method"] == method and r["bits"] == bits
+                               for r in records) else "–"
+    return percent(_worst(r.get(key) for r in ok))
+
+
+def profile_table(ideal: Iterable[Any], profiled: Iterable[Any], side: str, label: str,
+                  method: str = "coulomb_fit") -> str:
+    """Table 2 (``motor``) or 3 (``load``) with the ideal plant's, the profile's and the paper's errors.
+
+    Columns per row (bits 1..7): ideal log decrement I, B; the profile's log decrement I, B (its
+    bias under friction and gear loss); the profile's ``method`` I, B and F_c; the paper's I, B.
+    """
+    keep = (*FIELDS, "coulomb_friction_error")
+
+    def rec(r: Any) -> dict[str, Any]:
+        d = r.as_dict() if hasattr(r, "as_dict") else r
+        if isinstance(d, Mapping):
+            return {k: d.get(k, math.nan) for k in keep}
+        return {k: getattr(d, k, math.nan) for k in keep}
+
+    a, b = [rec(r) for r in ideal], [rec(r) for r in profiled]
+    sym_i, sym_b = SYMBOLS[side]
+    lines = [f"| No. | bits | ideal log dec. {sym_i} / {sym_b} (%) | {label} log dec. {sym_i} / {sym_b} (%) | "
+             f"{label} {method} {sym_i} / {sym_b} / F_c (%) | paper {sym_i} / {sym_b} (%) |",
+             "|---:|:---:|---:|---:|---:|---:|"]
+    for no, _paper_bits, paper_i, paper_b in PAPER_TABLES[side]:
+        e = lambda recs, m, k: _row_errors(recs, side, m, no, k)  # noqa: E731
+        lines.append(f"| {no} | {bits_label(no)} | {e(a, 'log_decrement', 'inertia_error')} / "
+                     f"{e(a, 'log_decrement', 'damping_error')} | {e(b, 'log_decrement', 'inertia_error')} / "
+                     f"{e(b, 'log_decrement', 'damping_error')} | {e(b, method, 'inertia_error')} / "
+                     f"{e(b, method, 'damping_error')} / {e(b, method, 'coulomb_friction_error')} | "
+                     f"{paper_i:.4f} / {paper_b:.4f} |")
+    return "\n".join(lines)
