@@ -170,3 +170,30 @@ def test_bad_external_nodes_are_refused_before_anything_starts(tmp_path, args, m
     result = dvsa("--runs", str(tmp_path / "runs"), *args, cwd=tmp_path, timeout=60)
     assert result.returncode == 2 and message in result.stderr, result.stderr
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+# -- --profile ------------------------------------------------------------------------------------
+@pytest.mark.parametrize("command", [["scenario", "smoke"], ["up"], ["paper", "--bits", "7"]])
+def test_an_unknown_profile_is_refused_with_the_known_ones(tmp_path, command):
+    result = dvsa("--runs", str(tmp_path / "runs"), *command, "--profile", "no-such", cwd=tmp_path, timeout=60)
+    assert result.returncode == 2, result.stderr
+    assert "unknown profile 'no-such'" in result.stderr and "realistic" in result.stderr
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())
+
+
+def test_scenario_with_the_realistic_profile_runs_the_non_ideal_plant(tmp_path):
+    result = dvsa("--runs", str(tmp_path / "runs"), "scenario", "smoke", "--profile", "realistic", cwd=tmp_path)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    run_dir = only_run(tmp_path / "runs")
+    assert "profile realistic" in result.stdout
+    run = read_run(run_dir / "bag")
+    # A 4096-count encoder: every recorded angle minus its noise sits near a multiple of 2*pi/4096; with the
+    # profile's 2e-4 rad noise (0.13 count) the angles are no longer exactly the ideal plant's smooth cubic,
+    # so tracking degrades but the LQR still follows the 2 deg move within 0.5 deg RMS.
+    import json
+
+    tracking = json.loads((run_dir / "metrics.json").read_text())["tracking"]
+    for axis in ("motor", "load"):
+        assert tracking[axis]["rms_error_deg"] < 0.5, tracking
+    assert len(run.joint_states) >= 600
+    assert leftover_processes(str(tmp_path)) == []
