@@ -1,5 +1,5 @@
 """The identification procedure on the in-process port: the same experiments the node runs over ROS."""
-from dvsa_ident.experiment import plan_experiments
+from dvsa_ident.experiment import METHODS, plan_experiments
 from dvsa_ident.procedure import InProcessPort, RunReport, Settings, run_plan, write_results
 from dvsa_sim.model import ActuatorParams
 from dvsa_sim.plant import Plant, Sensor
@@ -11,7 +11,7 @@ def test_the_in_process_port_identifies_the_true_parameters_noise_free(tmp_path)
     plan = plan_experiments(("motor", "load"), (2, 7), (0.1,))
     report = run_plan(port, plan, params, Settings(record_duration=2.0), RunReport(1))
     ok = [o for o in report.outcomes if o.success]
-    assert len(ok) == len(report.outcomes) == 8
+    assert len(ok) == len(report.outcomes) == 4 * len(METHODS)
     # Noise-free exact-ZOH ringdowns: the estimators' own tolerance (Tables 2-3 target 0.05 %).
     assert max(max(abs(o.inertia_error), abs(o.damping_error)) for o in ok) < 5e-4
     assert not port.plant.actuator.motor_clamped and not port.plant.actuator.load_clamped  # released

@@ -18,7 +18,7 @@ def result(side, bits, ei=1e-4, eb=-2e-4, method="log_decrement", ic=0.1, succes
 
 
 def full_run(scale=1.0):
-    return [result(s, b, 1e-4 * b * scale, -2e-4 * scale, m) for m in ("log_decrement", "sine_fit")
+    return [result(s, b, 1e-4 * b * scale, -2e-4 * scale, m) for m in ("log_decrement", "sine_fit", "coulomb_fit")
             for s in ("motor", "load") for b in range(1, 8)]
 
 
@@ -72,9 +72,10 @@ def test_tables_for_each_estimator_with_the_alignment_note():
     assert text.startswith("noise-free") and ALIGNMENT_NOTE in text
     assert "bits 000...110" in ALIGNMENT_NOTE and "none for 111" in ALIGNMENT_NOTE
     headings = [line for line in text.splitlines() if line.startswith("### ")]
-    assert len(headings) == 4
+    assert len(headings) == 6  # 3 estimators x 2 sides
     assert headings[0].startswith("### Table 2") and headings[0].endswith("log_decrement")
     assert headings[3].startswith("### Table 3") and headings[3].endswith("sine_fit")
+    assert headings[5].startswith("### Table 3") and headings[5].endswith("coulomb_fit")
 
 
 def test_outcomes_and_message_like_results_are_accepted():
@@ -97,5 +98,5 @@ def test_worst_errors_and_their_growth_with_the_sensors():
     table = error_growth_table({"noise-free": clean, "sensors": noisy})
     lines = table.splitlines()
     assert "noise-free (%)" in lines[0] and "sensors (%)" in lines[0] and "growth" in lines[0]
-    assert len(lines) == 2 + 2 * 2 * 2  # estimators x sides x (I, B)
+    assert len(lines) == 2 + 3 * 2 * 2  # estimators x sides x (I, B)
     assert "| log_decrement | motor | I_m | 7.0e-10 | 0.7000 | x1e+09 |" in lines

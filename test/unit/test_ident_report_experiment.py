@@ -96,7 +96,7 @@ def test_identify_recovers_the_truth_with_both_estimators(side, bits):
     # exact traces: floating point only (see test_estimator.py); 1e-8 still proves the mapping
     exp = Experiment(1, side, bits, 0.1)
     outcomes = identify(exp, *ringdown(side, bits), N, K0, TRUTH[side])
-    assert [o.method for o in outcomes] == ["log_decrement", "sine_fit"]
+    assert [o.method for o in outcomes] == ["log_decrement", "sine_fit", "coulomb_fit"]
     for o in outcomes:
         assert o.success, o.message
         assert o.k_eq == pytest.approx(bits * K0) and o.stiffness == pytest.approx(N * bits * K0)
@@ -107,9 +107,12 @@ def test_identify_recovers_the_truth_with_both_estimators(side, bits):
 
 
 def test_without_a_truth_the_errors_are_nan_but_the_numbers_are_there():
-    (ld, sf) = identify(Experiment(1, "motor", 2, 0.1), *ringdown("motor", 2), N, K0, None)
+    (ld, sf, cf) = identify(Experiment(1, "motor", 2, 0.1), *ringdown("motor", 2), N, K0, None)
     assert ld.success and math.isnan(ld.inertia_error) and math.isnan(sf.damping_error)
     assert ld.inertia == pytest.approx(0.005, rel=1e-8)
+    # coulomb_fit on an ideal ringdown: F_c ~ 0 and I within its (tiny) interval of the truth
+    assert cf.success and math.isnan(cf.coulomb_friction_error) and cf.coulomb_friction < 1e-6
+    assert abs(cf.inertia - 0.005) <= max(cf.as_dict()["inertia_ci"], 1e-10)
 
 
 def test_a_trace_with_nan_gives_a_failed_result_naming_it():
@@ -123,7 +126,9 @@ def test_a_trace_with_nan_gives_a_failed_result_naming_it():
 def test_a_ringdown_with_fewer_than_three_cycles_gives_a_failed_result_with_the_count():
     t, x = ringdown("motor", 1, duration=0.15)  # ~12 Hz: under 2 cycles
     for o in identify(Experiment(1, "motor", 1, 0.1), t, x, N, K0, TRUTH["motor"]):
-        assert not o.success and "need at least 3" in o.message and "usable complete cycle" in o.message
+        # coulomb_fit counts decaying half cycles (it needs 3, i.e. "at least 2" complete cycles' extrema)
+        need = "need at least 2" if o.method == "coulomb_fit" else "need at least 3"
+        assert not o.success and need in o.message and "usable complete cycle" in o.message
 
 
 def test_zero_stiffness_gives_a_failed_result_saying_k_eq_is_0():
@@ -135,10 +140,10 @@ def test_zero_stiffness_gives_a_failed_result_saying_k_eq_is_0():
 def test_an_experiment_that_cannot_run_fails_with_its_problem_for_both_estimators():
     (e,) = plan_experiments(["motor"], [0], [0.1])
     outs = identify(e, *ringdown("motor", 1), N, K0, TRUTH["motor"])
-    assert [o.method for o in outs] == ["log_decrement", "sine_fit"]
+    assert [o.method for o in outs] == ["log_decrement", "sine_fit", "coulomb_fit"]
     assert all(not o.success and NO_SPRING in o.message and o.k_eq == 0.0 for o in outs)
     assert [o.message for o in failed(e, "clamp failed", N, K0)] == [
-        "experiment 1 (motor side, bits 000, IC 0.1 rad): clamp failed"] * 2
+        "experiment 1 (motor side, bits 000, IC 0.1 rad): clamp failed"] * 3
 
 
 def test_relative_errors_are_signed_fractions_and_nan_without_truth():
