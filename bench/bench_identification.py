@@ -35,9 +35,48 @@ from dvsa_sim.plant_node import PlantNode  # noqa: E402
 from dvsa_common.rosutil import make_executor  # noqa: E402
 
 TARGETS = {"noise-free": 0.0005, "sensors": 0.01}  # fractions: 0.05 % and 1 %
+# Issue 13, under the realistic profile (coulomb_fit): I within 1 %, B and F_c within 5 %, every bits level.
+REALISTIC_TARGETS = {"inertia": 0.01, "damping": 0.05, "coulomb_friction": 0.05}
 
 
-def run_once(output: Path, wall_limit: float, record: float, ics: list[float], **plant: Any) -> tuple[list, float, float]:
+def realistic_profile() -> dict[str, Any]:
+    """config/profiles/realistic.yaml's parameters (all nodes), as plant/identifier overrides."""
+    from dvsa_common.config import config_dir, node_parameters
+
+    values = node_parameters(config_dir() / "profiles" / "realistic.yaml", "plant")
+    return {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in values.items()}
+
+
+def realistic_section(outcomes: list) -> tuple[bool, dict[str, Any]]:
+    """Print coulomb_fit's worst |error| per side beside the log decrement's bias; True if the targets hold."""
+    from dvsa_ident.report import worst_errors
+
+    print("## Realistic profile (config/profiles/realistic.yaml): coulomb_fit vs the plain log decrement\n")
+    print("| side | bits | log dec. I (%) | log dec. B (%) | coulomb_fit I (%) | B (%) | F_c (%) | I ± CI | pass |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|:---:|")
+    ok, out = True, {}
+    rec = [o.as_dict() for o in outcomes]
+    for side in SIDES:
+        for bits in range(1, 8):
+            get = lambda m: next((r for r in rec if r["side"] == side and r["bits"] == bits and r["method"] == m), None)  # noqa: E731
+            ld, cf = get("log_decrement"), get("coulomb_fit")
+            if cf is None:
+                continue
+            errs = {k: abs(cf[f"{k}_error"]) for k in REALISTIC_TARGETS} if cf["success"] else {}
+            passed = bool(errs) and all(errs[k] < REALISTIC_TARGETS[k] for k in REALISTIC_TARGETS)
+            ok &= passed
+            pct = lambda r, k: f"{100 * abs(r[k]):.3g}" if r and r["success"] else "failed"  # noqa: E731
+            print(f"| {side} | {bits} | {pct(ld, 'inertia_error')} | {pct(ld, 'damping_error')} | "
+                  f"{pct(cf, 'inertia_error')} | {pct(cf, 'damping_error')} | {pct(cf, 'coulomb_friction_error')} | "
+                  f"{cf['inertia']:.5g} ± {cf['inertia_ci']:.2g} | {'yes' if passed else 'NO'} |")
+            out[f"{side}-{bits}"] = {"log_decrement": ld, "coulomb_fit": cf, "pass": passed}
+    print(f"\nTargets: I < {100 * REALISTIC_TARGETS['inertia']:g} %, B < {100 * REALISTIC_TARGETS['damping']:g} %, "
+          f"F_c < {100 * REALISTIC_TARGETS['coulomb_friction']:g} % at every bits level: {'met' if ok else 'NOT met'}.\n")
+    return ok, out
+
+
+def run_once(output: Path, wall_limit: float, record: float, ics: list[float], ident_extra: dict | None = None,
+             **plant: Any) -> tuple[list, float, float]:
     """One identification run; returns (outcomes, wall time of the experiments, total wall time)."""
     start = time.monotonic()
     context = rclpy.Context()
@@ -51,7 +90,8 @@ def run_once(output: Path, wall_limit: float, record: float, ics: list[float], *
             Parameter("use_sim_time", value=True), Parameter("learn_timeout", value=0.5)]))
         ident = IdentifierNode(context=context, parameter_overrides=[
             Parameter("output", value=str(output)), Parameter("record_duration", value=record),
-            Parameter("initial_conditions", value=ics)])
+            Parameter("initial_conditions", value=ics),
+            *(Parameter(k, value=v) for k, v in (ident_extra or {}).items())])
         nodes.append(ident)
         for n in nodes:
             executor.add_node(n)
@@ -92,6 +132,7 @@ def main() -> int:
     ap.add_argument("--no-sweep", action="store_true", help="skip the encoder-only and noise-only runs")
     ap.add_argument("--wall-limit", type=float, default=300.0, help="wall seconds allowed per run")
     ap.add_argument("--json", type=Path, help="also write the numbers as JSON to this file")
+    ap.add_argument("--no-realistic", action="store_true", help="skip the realistic-profile run")
     args = ap.parse_args()
 
     both = f"{args.counts} counts + {args.noise:g} rad"
@@ -111,6 +152,15 @@ def main() -> int:
                                         noise_seed=seed, **plant)
                 outcomes[label] += res  # several seeds: the tables show the worst per row
                 walls[label].append(wall)
+        real_ok, real_out = True, None
+        if not args.no_realistic:
+            # The identifier learns eta, the encoder and (as the truth for F_c errors) the friction from
+            # the same profile; its parameter file takes the coulomb_fit estimates, as on hardware.
+            prof = realistic_profile()
+            ident_extra = {k: prof[k] for k in ("gear_efficiency", "encoder_counts", "coulomb_friction")}
+            real, wall, _ = run_once(Path(tmp) / "r.yaml", args.wall_limit * 3, args.record, args.ics,
+                                     ident_extra={**ident_extra, "method": "coulomb_fit"}, noise_seed=1, **prof)
+            walls["realistic"] = [wall]
     n_exp = len(outcomes["noise-free"]) // len(METHODS)
     print(f"# Identification over ROS, lockstep plant, {n_exp} experiments, record {args.record:g} s, "
           f"IC {', '.join(f'{v:g}' for v in args.ics)} rad (cycled)\n")
@@ -138,6 +188,10 @@ def main() -> int:
                   f"{n_ok}/{n_all} | {'yes' if passed else 'NO'} |")
             out["worst"].setdefault(label, {})[method] = {"inertia": wi, "damping": wb, "identified": n_ok,
                                                           "experiments": n_all}
+    if not args.no_realistic:
+        real_ok, real_out = realistic_section(real)
+        ok &= real_ok
+        out["realistic"] = real_out
     clean_wall = walls["noise-free"][0]
     runs = ", ".join(f"{label} {' / '.join(f'{w:.1f}' for w in ws)} s" for label, ws in walls.items())
     print(f"\n## Wall time\n\n{n_exp} experiments, noise-free: {clean_wall:.2f} s wall for "
