@@ -20,10 +20,10 @@ import threading
 from typing import Any
 
 from dvsa_common import names, qos
-from dvsa_common.rosutil import declare, declare_dataclass, from_ns, run_node, to_ns
+from dvsa_common.rosutil import declare, declare_dataclass, declare_field, from_ns, run_node, to_ns
 from dvsa_control import registry
 from dvsa_interfaces.msg import ActuatorState, IdentificationResult
-from dvsa_sim.model import JOINTS, ActuatorParams, bits_label
+from dvsa_sim.model import JOINTS, ActuatorParams, PlantEffects, bits_label
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -62,6 +62,11 @@ class IdentifierNode(Node):
                                      "services and topics before a run", minimum=0.0)
         self.record_timeout = declare(self, "record_timeout", 60.0, "wall seconds allowed per recorded "
                                       "ringdown", minimum=0.01)
+        # Known like the stiffness (catalogue), for coulomb_fit; the plant's profile file sets them too.
+        efficiency = declare_field(self, PlantEffects, "gear_efficiency")
+        counts = declare(self, "encoder_counts", 0, "encoder counts per revolution the coulomb_fit models "
+                         "(0: angles not quantised)", minimum=0)
+        friction = declare_field(self, PlantEffects, "coulomb_friction")  # the truth for F_c errors (0: none)
         self.truth_known = declare(self, "truth_known", True, "the physics parameters are the truth: "
                                    "report relative errors against them (else NaN)")
         try:
@@ -73,7 +78,8 @@ class IdentifierNode(Node):
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
         self.runs: list[RunReport] = []
-        self.settings = Settings(self.record_duration, self.min_cycles, self.truth_known)
+        self.settings = Settings(self.record_duration, self.min_cycles, self.truth_known, float(efficiency),
+                                 int(counts), tuple(map(float, friction)) if any(friction) else None)
 
         self._command = JointState(name=list(JOINTS), effort=[0.0, 0.0])
         self._command_pub = self.create_publisher(JointState, names.TORQUE_COMMAND, qos.COMMAND)
@@ -189,8 +195,10 @@ class IdentifierNode(Node):
             d["method"], d["message"], d["success"]
         msg.cycles = int(d["cycles"])
         for key in ("k_eq", "initial_condition", "damped_period", "damped_frequency", "natural_frequency",
-                    "damping_ratio", "log_decrement", "inertia", "damping", "inertia_error", "damping_error"):
-            setattr(msg, key, float(d[key]))
+                    "damping_ratio", "log_decrement", "inertia", "damping", "inertia_error", "damping_error",
+                    "coulomb_friction", "coulomb_friction_error", "inertia_ci", "damping_ci", "coulomb_friction_ci"):
+            if hasattr(msg, key):  # interfaces built before the coulomb_fit fields
+                setattr(msg, key, float(d[key]))
         return msg
 
     def _log_outcomes(self, exp: Experiment, outcomes: list[Outcome]) -> None:
