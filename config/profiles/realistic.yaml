@@ -27,3 +27,15 @@
     # Set e.g. 0.002 (0.1 deg at the output) to rehearse backlash; the plant handles it with the
     # other effects (gap edges become events).
     backlash: 0.0
+# The controllers are designed for the drive's delay, as they would be on this hardware: the one
+# step of transport delay plus the torque lag make the commands land ~1-2 steps late. The default
+# lockstep LQR design (no delay, Q 1e6/1e10) then oscillates at the limit (measured, paper-lqr-bits7:
+# 1.58 deg RMS on the motor, 34.6 N*m peak, 852 J); designed for 1 step with the realtime weights
+# it tracks to 0.08 deg with 0.55 N*m. CTC has no delay parameter (no integrator to destabilize).
+/**/lqr_controller:
+  ros__parameters:
+    delay_steps: 1
+    Q: [1.0e5, 10.0, 1.0e5, 10.0, 1.0e9, 1.0e9]
+/**/mpc_controller:
+  ros__parameters:
+    delay_steps: 1
