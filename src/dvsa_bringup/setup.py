@@ -22,5 +22,8 @@ setup(
             "dvsa = dvsa_bringup.cli:main",
             "recorder = dvsa_bringup.recorder_node:main",
         ],
+        # The test kit (dvsa_bringup/testing.py): named as its module, so that a conftest's
+        # `pytest_plugins = ["dvsa_bringup.testing"]` and this entry point never register it twice.
+        "pytest11": ["dvsa_bringup.testing = dvsa_bringup.testing"],
     },
 )
