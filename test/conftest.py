@@ -7,6 +7,9 @@ from typing import Callable, Iterator
 
 import pytest
 
+# The test kit (also the pytest11 entry point of dvsa_bringup; named as its module, so never twice).
+pytest_plugins = ("dvsa_bringup.testing",)
+
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # A domain of this run's own so parallel runs on one host never cross-talk (valid ids: 0..101).
 os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))

@@ -5,7 +5,7 @@ PACKAGE = "dvsa_bringup"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE, f"{PACKAGE}.bag"],
+    packages=[PACKAGE, f"{PACKAGE}.bag", f"{PACKAGE}.testing"],
     package_data={PACKAGE: ["py.typed"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

@@ -43,6 +43,9 @@ def parser() -> argparse.ArgumentParser:
     sc.add_argument("name")
     sc.add_argument("--scenarios", type=Path, default=None, help="scenario file (default: config/scenarios.yaml)")
     sc.add_argument("--params-file", type=Path, action="append", default=[])
+    sc.add_argument("--controller", default=None,
+                    help="run it with this registered controller instead of its own (the scenario's own "
+                         f"controller parameters are dropped): {', '.join(registry.names())}")
     add_graph_options(sc)
     pa = sub.add_parser("paper", help="the main job: identification, the control scenarios, figures, report.md")
     pa.add_argument("--scenarios", type=Path, default=None)
@@ -108,6 +111,8 @@ def dispatch(args: argparse.Namespace) -> int:
         return runner.run_up(args.controller, args.mode, run_dir, files, args.network, print, external)
     if args.command == "scenario":
         scenario = scenarios.get(args.name, args.scenarios)
+        if args.controller is not None:
+            scenario = scenarios.for_controller(scenario, args.controller)
         external = check_external(args.external, scenario.controller, "scenario")
         files = [check_file(f) for f in args.params_file]
         run_dir = new_run_dir(args.runs, scenario.name)

@@ -20,9 +20,8 @@ def run_paper(args: argparse.Namespace) -> int:
     console = Console(stderr=True)
     table, paper_list = scenarios.load_file(args.scenarios)
     names = args.only if args.only else paper_list
-    unknown = [n for n in names if n not in table]
-    if unknown:
-        raise scenarios.ScenarioError(f"unknown scenarios {unknown}; valid: {', '.join(sorted(table))}")
+    # --only may name derived scenarios too (paper-pd-bits7 for a registered pd: scenarios.lookup).
+    table = {**table, **{n: scenarios.lookup(table, n) for n in names}}
     run_dir = new_run_dir(args.runs, "paper")
     console.print(f"[bold]dvsa paper[/] -> {run_dir}")
     # 2 s of ringdown still gives 11-63 cycles per configuration (bits 1 load side is the fewest).

@@ -63,22 +63,27 @@ def sim_params(mode: str) -> dict[str, Any]:
     return {"use_sim_time": mode == "lockstep"}
 
 
-def start_base(graph: Graph, sup: Supervisor, mode: str, bits: int, bag: Path,
+def start_base(graph: Graph, sup: Supervisor, mode: str, bits: int, bag: Path | None,
                params_files: Sequence[Path], storage: str = "mcap", external: Collection[str] = ()) -> None:
-    """plant, clutch_manager and recorder, each waited for; those in ``external`` run elsewhere."""
+    """plant, clutch_manager and recorder, each waited for; those in ``external`` run elsewhere.
+
+    ``bag`` None: no recorder (the test kit's graphs that record nothing).
+    """
     files = [default_parameter_file(), *params_files]
-    if "recorder" not in external:
+    if bag is not None and "recorder" not in external:
         graph.start("recorder", "recorder", {"output": str(bag), "storage": storage, **sim_params(mode)}, files)
     if "plant" not in external:
         # Lockstep outruns discovery: the plant waits for its two listeners (commander and recorder).
-        graph.start("plant", "plant", {"mode": mode, "initial_bits": bits, "min_subscribers": 2}, files)
+        graph.start("plant", "plant", {"mode": mode, "initial_bits": bits, "min_subscribers": 1 + (bag is not None)},
+                    files)
     if "clutch_manager" not in external:
         graph.start("clutch_manager", "clutch_manager", {"initial_bits": bits, **sim_params(mode)}, files)
-    base = ["recorder", "plant", "clutch_manager"]
+    base = ["recorder", "plant", "clutch_manager"] if bag is not None else ["plant", "clutch_manager"]
     sup.wait_nodes(base)
     check_external(sup, [n for n in base if n in external], mode)
-    sup.wait(lambda: sup.node_subscribes("recorder", ("joint_states", "reference", "torque_command")), 30.0,
-             "the recorder's subscriptions")
+    if bag is not None:
+        sup.wait(lambda: sup.node_subscribes("recorder", ("joint_states", "reference", "torque_command")), 30.0,
+                 "the recorder's subscriptions")
     sup.wait(lambda: sup.sim_time >= 0.0, 30.0, "the plant's first state")
 
 

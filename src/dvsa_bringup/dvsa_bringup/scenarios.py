@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -96,10 +96,47 @@ def load_file(path: str | Path | None = None) -> tuple[dict[str, Scenario], list
 
 
 def get(name: str, path: str | Path | None = None) -> Scenario:
-    scenarios, _ = load_file(path)
-    if name not in scenarios:
-        raise ScenarioError(f"unknown scenario {name!r}; valid: {', '.join(sorted(scenarios))}")
-    return scenarios[name]
+    return lookup(load_file(path)[0], name)
+
+
+def lookup(scenarios: dict[str, Scenario], name: str) -> Scenario:
+    """``scenarios[name]``, or one derived for a registered controller the file does not name.
+
+    ``paper-pd-bits7``, with ``pd`` registered, is the file's ``paper-lqr-bits7`` (the first sibling
+    of another registered controller, in sorted order) run with ``pd``: :func:`for_controller`.
+    """
+    if name in scenarios:
+        return scenarios[name]
+    parts = name.split("-")
+    kinds = registry.names()
+    for i, kind in enumerate(parts):
+        if kind not in kinds:
+            continue
+        for other in kinds:
+            sibling = "-".join([*parts[:i], other, *parts[i + 1:]])
+            if sibling in scenarios and scenarios[sibling].controller == other:
+                return for_controller(scenarios[sibling], kind)
+    raise ScenarioError(f"unknown scenario {name!r}; valid: {', '.join(sorted(scenarios))} (and, for any "
+                        f"registered controller of {', '.join(kinds)}, the name of one of these with its own "
+                        "name in place of the controller's)")
+
+
+def for_controller(scenario: Scenario, kind: str) -> Scenario:
+    """``scenario`` run by the registered controller ``kind`` instead of its own.
+
+    Its name has ``kind`` in place of its controller's name (``paper-lqr-bits7`` -> ``paper-pd-bits7``),
+    else ``-kind`` appended; its ``parameters`` belong to its own controller and are dropped.
+    """
+    if kind not in registry.names():
+        raise ScenarioError(f"controller {kind!r}; registered: {', '.join(registry.names())}")
+    if kind == scenario.controller:
+        return scenario
+    parts = scenario.name.split("-")
+    name = "-".join(kind if p == scenario.controller else p for p in parts)
+    if name == scenario.name:
+        name = f"{scenario.name}-{kind}"
+    description = f"{scenario.description} [run with {kind} instead of {scenario.controller}]".lstrip()
+    return replace(scenario, name=name, controller=kind, description=description, extra_parameters={})
 
 
 def _scenario(name: str, body: Any, defaults: dict, where: str) -> Scenario:
