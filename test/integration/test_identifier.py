@@ -1,7 +1,7 @@
 """The identifier against a running plant in one process: over ROS only, as the paper's Section 3.
 
-Plant (lockstep), clutch manager and identifier share one EventsExecutor; the identifier reaches
-the plant only through its services and topics. Every wait is bounded.
+Plant (lockstep), clutch manager and identifier share one EventsExecutor (the test kit's in-process
+graph); the identifier reaches the plant only through its services and topics. Every wait is bounded.
 """
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import time
 from typing import Any
 
 import pytest
-from conftest import spin_until
 from dvsa_interfaces.msg import ActuatorState, IdentificationResult
 from dvsa_interfaces.srv import Clamp, ResetState, SetStiffness
 from rclpy.node import Node
@@ -25,7 +24,7 @@ from dvsa_common.config import default_parameter_file, node_parameters
 from dvsa_sim.plant_node import PlantNode
 from dvsa_sim.model import ActuatorParams
 from dvsa_common.rosutil import declare_dataclass
-from dvsa_common.rosutil import make_executor
+from dvsa_bringup.testing.inprocess import InProcessGraph
 
 WALL = 120.0  # wall seconds a whole run may take on a loaded 2-core host (it takes ~5-10 s)
 # Configured truth, deliberately not config/dvsa.yaml's values, so that loading the written file
@@ -36,46 +35,19 @@ TRUTH = {"motor_inertia": 0.006, "motor_damping": 0.04, "load_inertia": 0.025, "
 TOLERANCE = 1e-3
 
 
-class Graph:
-    """Nodes on one executor, torn down in reverse order."""
-
-    def __init__(self, context: Any) -> None:
-        self.context = context
-        self.executor = make_executor(context)
-        self.nodes: list[Node] = []
-
-    def add(self, node: Node) -> Any:
-        self.nodes.append(node)
-        self.executor.add_node(node)
-        return node
-
-    def spin_until(self, condition: Any, timeout: float) -> bool:
-        return spin_until(self.executor, condition, timeout, slice_s=0.05)
-
-    def close(self) -> None:
-        for node in reversed(self.nodes):
-            if hasattr(node, "close"):
-                node.close()
-            self.executor.remove_node(node)
-            node.destroy_node()
-        self.executor.shutdown(timeout_sec=1.0)
-
-
 @pytest.fixture
-def graph(ros_context):
-    g = Graph(ros_context)
-    yield g
-    g.close()
+def graph(dvsa_graph):
+    return dvsa_graph(wait=WALL)  # the test kit's in-process graph (dvsa_bringup.testing)
 
 
-def listener(graph: Graph) -> list[IdentificationResult]:
+def listener(graph: InProcessGraph) -> list[IdentificationResult]:
     got: list[IdentificationResult] = []
     node = graph.add(Node("result_listener", namespace=names.NAMESPACE, context=graph.context))
     node.create_subscription(IdentificationResult, names.IDENTIFICATION, got.append, qos.RESULTS)
     return got
 
 
-def identifier(graph: Graph, **params: Any) -> IdentifierNode:
+def identifier(graph: InProcessGraph, **params: Any) -> IdentifierNode:
     return graph.add(IdentifierNode(context=graph.context, parameter_overrides=[
         Parameter(k, value=v) for k, v in params.items()]))
 
@@ -169,7 +141,7 @@ def test_a_missing_plant_is_named_within_the_timeout_and_the_node_stays_up(graph
 class FakePlant:
     """Services and topics of plant + clutch manager, whose clamp refuses (a failing clamp)."""
 
-    def __init__(self, graph: Graph) -> None:
+    def __init__(self, graph: InProcessGraph) -> None:
         self.node = graph.add(Node(names.PLANT, namespace=names.NAMESPACE, context=graph.context))
         self.state_pub = self.node.create_publisher(ActuatorState, names.ACTUATOR_STATE, qos.STREAM)
         self.node.create_publisher(JointState, names.JOINT_STATES, qos.STREAM)

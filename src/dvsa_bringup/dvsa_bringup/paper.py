@@ -20,7 +20,7 @@ def run_paper(args: argparse.Namespace) -> int:
     console = Console(stderr=True)
     table, paper_list = scenarios.load_file(args.scenarios)
     names = args.only if args.only else paper_list
-    # --only may name derived scenarios too (paper-pd-bits7 for a registered pd: scenarios.lookup).
+    # --only may name derived scenarios too (paper-<kind>-bits7 for any registered kind: scenarios.lookup).
     table = {**table, **{n: scenarios.lookup(table, n) for n in names}}
     run_dir = new_run_dir(args.runs, "paper")
     console.print(f"[bold]dvsa paper[/] -> {run_dir}")

@@ -102,8 +102,8 @@ def get(name: str, path: str | Path | None = None) -> Scenario:
 def lookup(scenarios: dict[str, Scenario], name: str) -> Scenario:
     """``scenarios[name]``, or one derived for a registered controller the file does not name.
 
-    ``paper-pd-bits7``, with ``pd`` registered, is the file's ``paper-lqr-bits7`` (the first sibling
-    of another registered controller, in sorted order) run with ``pd``: :func:`for_controller`.
+    ``paper-<kind>-bits7``, for a registered ``<kind>``, is the file's ``paper-lqr-bits7`` (the first sibling
+    of another registered controller, in sorted order) run with ``<kind>``: :func:`for_controller`.
     """
     if name in scenarios:
         return scenarios[name]
@@ -124,7 +124,7 @@ def lookup(scenarios: dict[str, Scenario], name: str) -> Scenario:
 def for_controller(scenario: Scenario, kind: str) -> Scenario:
     """``scenario`` run by the registered controller ``kind`` instead of its own.
 
-    Its name has ``kind`` in place of its controller's name (``paper-lqr-bits7`` -> ``paper-pd-bits7``),
+    Its name has ``kind`` in place of its controller's name (``paper-lqr-bits7`` -> ``paper-<kind>-bits7``),
     else ``-kind`` appended; its ``parameters`` belong to its own controller and are dropped.
     """
     if kind not in registry.names():

@@ -137,14 +137,15 @@ class InProcessGraph:
 
     # -- waiting and results ----------------------------------------------------------------------
     def spin_until(self, condition: Callable[[], bool], timeout: float | None = None, what: str = "a condition",
-                   slice_s: float = 0.01) -> None:
-        """Spin until ``condition()``; raise GraphTimeout after ``timeout`` (default ``wait``) wall s."""
+                   slice_s: float = 0.01) -> bool:
+        """Spin until ``condition()`` (then True); raise GraphTimeout after ``timeout`` (default ``wait``) wall s."""
         limit = self.wait if timeout is None else float(timeout)
         deadline = time.monotonic() + limit
         while not condition():
             if time.monotonic() > deadline:
                 raise GraphTimeout(f"timed out after {limit:g} s waiting for {what}")
             self.executor.spin_once(timeout_sec=slice_s)
+        return True
 
     def run_until(self, stamp_ns: int) -> None:
         """Spin until a joint state of stamp >= ``stamp_ns`` [ns of graph time] was seen."""
@@ -168,8 +169,16 @@ class InProcessGraph:
 
     def close(self) -> None:
         """Every node, newest first (the plant stops publishing before its listeners go); then the executor."""
-        for node in reversed(list(self.nodes)):
-            if hasattr(node, "close"):  # e.g. the recorder closes its bag, the plant its timers
+        nodes = list(reversed(self.nodes))
+        for node in nodes:
+            if hasattr(node, "close"):  # e.g. the recorder closes its bag, the plant its thread
                 node.close()
-            self.remove(node)
+            self.executor.remove_node(node)
+        # All off the executor before any is destroyed: a lockstep run stopped mid-flight leaves events
+        # (a command for the plant, a state for a controller) that must not reach a destroyed node.
+        for _ in range(10):
+            self.executor.spin_once(timeout_sec=0.01)
+        for node in nodes:
+            node.destroy_node()
+        self.nodes.clear()
         self.executor.shutdown(timeout_sec=1.0)
