@@ -106,3 +106,17 @@ def test_a_bad_reference_is_refused_and_the_last_valid_one_kept(graph):
         graph.publish_reference(msg)
         graph.spin_until(lambda: node.refused_references == i, what=f"refusal {i}")
     assert node.loop.holder.trajectory is kept and node.loop.holder.start == T0_NS * 1e-9
+
+
+@pytest.mark.slow
+def test_the_kit_records_the_same_run_in_process_and_as_processes(run_scenario):
+    # The kit's two graphs: the dvsa command's processes and the in-process one; both lockstep from t = 0
+    # with the same nominal model, so the recorded metrics agree to rounding (RMS over 3.5 k samples).
+    inside = run_scenario("paper-ctc-switching", in_process=True)
+    outside = run_scenario("paper-ctc-switching")
+    assert inside.samples == outside.samples >= 3500
+    for axis in ("motor", "load"):
+        assert inside.rms_error_deg[axis] == pytest.approx(outside.rms_error_deg[axis], rel=1e-9)
+        assert inside.max_error_deg[axis] == pytest.approx(outside.max_error_deg[axis], rel=1e-9)
+    assert inside.energy_J["total"] == pytest.approx(outside.energy_J["total"], rel=1e-9)
+    assert all(code == 0 for code in outside.codes.values()), outside.codes
