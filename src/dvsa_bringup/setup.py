@@ -5,7 +5,7 @@ PACKAGE = "dvsa_bringup"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE, f"{PACKAGE}.bag"],
+    packages=[PACKAGE, f"{PACKAGE}.bag", f"{PACKAGE}.testing"],
     package_data={PACKAGE: ["py.typed"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
@@ -22,5 +22,8 @@ setup(
             "dvsa = dvsa_bringup.cli:main",
             "recorder = dvsa_bringup.recorder_node:main",
         ],
+        # The test kit (dvsa_bringup/testing.py): named as its module, so that a conftest's
+        # `pytest_plugins = ["dvsa_bringup.testing"]` and this entry point never register it twice.
+        "pytest11": ["dvsa_bringup.testing = dvsa_bringup.testing"],
     },
 )

@@ -40,9 +40,8 @@ def run_paper(args: argparse.Namespace) -> int:
     console = Console(stderr=True)
     table, paper_list = scenarios.load_file(args.scenarios)
     names = args.only if args.only else paper_list
-    unknown = [n for n in names if n not in table]
-    if unknown:
-        raise scenarios.ScenarioError(f"unknown scenarios {unknown}; valid: {', '.join(sorted(table))}")
+    # --only may name derived scenarios too (paper-<kind>-bits7 for any registered kind: scenarios.lookup).
+    table = {**table, **{n: scenarios.lookup(table, n) for n in names}}
     profile = getattr(args, "profile", None)
     run_dir = new_run_dir(args.runs, "paper" if profile is None else f"paper-{profile}")
     console.print(f"[bold]dvsa paper[/] -> {run_dir}" + (f" (ideal, then profile {profile})" if profile else ""))
