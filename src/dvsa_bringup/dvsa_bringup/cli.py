@@ -21,6 +21,8 @@ from .report import to_markdown
 from .runner import controller_nodes
 from .runs import new_run_dir
 from .scenarios import MODES, ScenarioError
+from .study import add_parser as add_study_parser
+from .study import run as run_study
 
 # Nodes that --external may name: started elsewhere (another host or namespace), waited for here.
 EXTERNAL_NODES = (names.PLANT, names.CLUTCH_MANAGER, names.RECORDER, *controller_nodes())
@@ -59,8 +61,6 @@ def parser() -> argparse.ArgumentParser:
     an = sub.add_parser("analyze", help="metrics and figures of a bag recorded by the graph")
     an.add_argument("bag", type=Path)
     an.add_argument("--out", type=Path, default=None, help="where to write metrics.json and figures")
-    from .study import add_parser as add_study_parser
-
     add_study_parser(sub)
     return p
 
@@ -163,8 +163,6 @@ def dispatch(args: argparse.Namespace) -> int:
         profile_file(args.profile)  # refuse an unknown one before anything starts
         return run_paper(args)
     if args.command == "study":
-        from .study import run as run_study
-
         return run_study(args)
     if args.command == "analyze":
         try:

@@ -28,6 +28,7 @@ from dvsa_sim.clutch import ClutchPlan
 from dvsa_sim.model import ActuatorParams
 from scipy.linalg import expm
 
+from .ctc import DEFAULT_KD, DEFAULT_KP, check_gains
 from .errors import DesignError
 from .lqr import DEFAULT_Q, DEFAULT_R, _C2, check_weights, weight_matrix
 from .trajectory import CubicTrajectory
@@ -231,8 +232,6 @@ class _LqrLaw(_Law):
 
 class _CtcLaw(_Law):
     def __init__(self, est: Sequence[ActuatorParams], levels: Sequence[int], sched: Schedule, kp, kd):
-        from .ctc import check_gains
-
         self.sched, self.dt = sched, sched.dt
         self.kp, self.kd = (g[:, None] for g in check_gains(kp, kd))
         self.mass = np.array([[p.motor_inertia for p in est], [p.load_inertia for p in est]])
@@ -295,8 +294,6 @@ def simulate_batch(kind: str, truth: Sequence[ActuatorParams], estimates: Sequen
         law: _Law = _LqrLaw(estimates, sched.levels, sched, options.get("Q", DEFAULT_Q),
                             options.get("R", DEFAULT_R))
     elif kind == "ctc":
-        from .ctc import DEFAULT_KD, DEFAULT_KP
-
         law = _CtcLaw(estimates, sched.levels, sched, options.get("kp", DEFAULT_KP), options.get("kd", DEFAULT_KD))
     else:
         raise ValueError(f"{kind!r} cannot be batched (batchable: {', '.join(BATCHABLE)}); use simulate()")

@@ -7,6 +7,8 @@ import time
 from pathlib import Path
 from typing import Sequence
 
+from ..errors import RunFolderError
+from ..runs import new_run_dir
 from .spec import StudyError
 
 HELP = "robustness and sensitivity study of config/studies/*.yaml on Dask (Parquet, summary, figures, report)"
@@ -70,12 +72,10 @@ def _security(args: argparse.Namespace):
 
 
 def _run_dir(args: argparse.Namespace, study) -> Path:
-    from ..cli import UsageError, new_run_dir
-
     if args.resume is None:
         try:
             return new_run_dir(args.runs, f"study_{study.name}")
-        except UsageError as exc:
+        except RunFolderError as exc:
             raise StudyError(str(exc)) from None
     if args.resume != "latest":
         path = Path(args.resume)
