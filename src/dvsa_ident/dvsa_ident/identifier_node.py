@@ -15,7 +15,6 @@ and the callbacks only move data (store a sample, send the zero).
 """
 from __future__ import annotations
 
-import math
 import threading
 from typing import Any
 
@@ -23,14 +22,14 @@ from dvsa_common import names, qos
 from dvsa_common.rosutil import declare, declare_dataclass, declare_field, from_ns, run_node, to_ns
 from dvsa_control import registry
 from dvsa_interfaces.msg import ActuatorState, IdentificationResult
-from dvsa_sim.model import JOINTS, ActuatorParams, PlantEffects, bits_label
+from dvsa_sim.model import JOINTS, ActuatorParams, PlantEffects
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from .errors import PlanError
-from .experiment import DEFAULT_BITS, METHODS, SIDES, SYMBOLS, Experiment, Outcome, plan_experiments
-from .procedure import RunReport, Settings, run_plan, write_results
+from .experiment import DEFAULT_BITS, METHODS, SIDES, Experiment, Outcome, plan_experiments
+from .procedure import RunReport, Settings, describe_outcomes, run_plan, write_results
 from .ros_port import RosPort, Timeouts
 
 
@@ -202,26 +201,13 @@ class IdentifierNode(Node):
         return msg
 
     def _log_outcomes(self, exp: Experiment, outcomes: list[Outcome]) -> None:
-        log = self.get_logger()
-        head = f"{exp.index}/{len(self.plan)} {exp.side} bits {bits_label(exp.bits)} IC {exp.initial_condition:g} rad"
-        if not any(o.success for o in outcomes):
-            reasons = list(dict.fromkeys(o.message for o in outcomes))
-            line = f"{head}: not identified: {' | '.join(reasons)}"
-            if exp.runnable:
-                log.error(line)
-            else:
-                log.warning(line)
-            return
-        sym_i, sym_b = SYMBOLS[exp.side]
-        parts = []
-        for o in outcomes:
-            if o.success:
-                err = "" if math.isnan(o.inertia_error) else \
-                    f" ({100 * o.inertia_error:+.2g} %, {100 * o.damping_error:+.2g} %)"
-                parts.append(f"{o.method}: {sym_i} {o.inertia:.6g}, {sym_b} {o.damping:.6g}{err}")
-            else:
-                parts.append(f"{o.method} failed: {o.message}")
-        log.info(f"{head}: " + " | ".join(parts))
+        level, line = describe_outcomes(exp, outcomes, len(self.plan))
+        if level == "error":
+            self.get_logger().error(line)
+        elif level == "warning":
+            self.get_logger().warning(line)
+        else:
+            self.get_logger().info(line)
 
 
 def controller_nodes() -> tuple[str, ...]:

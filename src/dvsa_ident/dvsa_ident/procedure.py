@@ -9,6 +9,7 @@ controller graph. One procedure, so both give the same tables.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,11 +17,11 @@ from typing import Callable, Protocol, Sequence
 
 import numpy as np
 from dvsa_sim.clutch import ClutchPlan
-from dvsa_sim.model import ActuatorParams
+from dvsa_sim.model import ActuatorParams, bits_label
 from dvsa_sim.plant import Plant
 
 from .errors import ExperimentError, OutputError
-from .experiment import (METHODS, PARAMETERS, SIDES, Experiment, Outcome, aggregate, failed, identify,
+from .experiment import (METHODS, PARAMETERS, SIDES, SYMBOLS, Experiment, Outcome, aggregate, failed, identify,
                          parameter_yaml, write_parameter_file)
 
 
@@ -133,6 +134,23 @@ def write_results(report: RunReport, method: str, output: str | Path, nodes: Seq
     except OutputError as exc:
         report.error = str(exc)
         return None
+
+
+def describe_outcomes(exp: Experiment, outcomes: Sequence[Outcome], planned: int) -> tuple[str, str]:
+    """(log level, line) summing up one experiment's estimates for the log."""
+    head = f"{exp.index}/{planned} {exp.side} bits {bits_label(exp.bits)} IC {exp.initial_condition:g} rad"
+    if not any(o.success for o in outcomes):
+        reasons = list(dict.fromkeys(o.message for o in outcomes))
+        return ("error" if exp.runnable else "warning"), f"{head}: not identified: {' | '.join(reasons)}"
+    sym_i, sym_b = SYMBOLS[exp.side]
+    parts = []
+    for o in outcomes:
+        if o.success:
+            err = "" if math.isnan(o.inertia_error) else f" ({100 * o.inertia_error:+.2g} %, {100 * o.damping_error:+.2g} %)"
+            parts.append(f"{o.method}: {sym_i} {o.inertia:.6g}, {sym_b} {o.damping:.6g}{err}")
+        else:
+            parts.append(f"{o.method} failed: {o.message}")
+    return "info", f"{head}: " + " | ".join(parts)
 
 
 class InProcessPort:

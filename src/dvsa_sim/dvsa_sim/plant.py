@@ -195,3 +195,28 @@ class Plant:
     def published(self, now: float) -> None:
         """The state of ``stamp_ns`` went out at ``now`` [monotonic s] (the start of its latency)."""
         self.latency.state_published(self.stamp_ns, now)
+
+    def report(self, *, late: int = 0, skipped: int = 0, behind: int = 0, rejected: int = 0,
+               publishers: int = 1, waiting: bool = False) -> tuple[list[str], dict[str, object]]:
+        """What ``/diagnostics`` says of the plant: the problems (empty: all well) and the values.
+
+        Starts a new latency window (the ``window_*`` figures cover the time since the last report).
+        """
+        lat = self.latency
+        problems = [text for flag, text in (
+            (self.tripped, "watchdog tripped: zero torque"), (waiting, "lockstep: waiting for a command"),
+            (skipped > 0, f"{skipped} steps skipped"), (publishers > 1, f"{publishers} command publishers")) if flag]
+        values: dict[str, object] = {
+            "mode": "lockstep" if self.lockstep else "realtime", "step": self.actuator.step_count,
+            "sim_time": self.stamp_ns * 1e-9, "bits": self.actuator.bits, "states_published": lat.published,
+            "commands_answering": lat.commands, "commands_stale": self.stale, "commands_rejected": rejected,
+            "late_steps": late, "skipped_steps": skipped, "behind_steps": behind,
+            "watchdog_tripped": self.tripped, "command_publishers": publishers,
+            "latency_p50_ms": lat.total.percentile(50) * 1e3, "latency_p99_ms": lat.total.percentile(99) * 1e3,
+            "latency_max_ms": lat.total.maximum * 1e3,
+            # the same over the last period only (steady-state figures without start-up transients)
+            "window_latency_p50_ms": lat.window.percentile(50) * 1e3,
+            "window_latency_p99_ms": lat.window.percentile(99) * 1e3, "window_commands": lat.window.total,
+        }
+        lat.new_window()
+        return problems, values

@@ -235,26 +235,11 @@ class PlantNode(Node):
         self._diagnostics_pub.publish(diagnostics.array(stamp, status))
 
     def _status(self, publishers: int) -> DiagnosticStatus:
-        lat = self.plant.latency
-        late = self.scheduler.late_steps if self.scheduler else 0
-        skipped = self.scheduler.skipped_steps if self.scheduler else 0
-        problems = [text for flag, text in (
-            (self.plant.tripped, "watchdog tripped: zero torque"), (self._timed_out, "lockstep: waiting for a command"),
-            (skipped > 0, f"{skipped} steps skipped"), (publishers > 1, f"{publishers} command publishers")) if flag]
-        values = {
-            "mode": self.mode, "step": self.actuator.step_count, "sim_time": self.plant.stamp_ns * 1e-9,
-            "bits": self.actuator.bits, "states_published": lat.published, "commands_answering": lat.commands,
-            "commands_stale": self.plant.stale, "commands_rejected": self.rejected, "late_steps": late,
-            "skipped_steps": skipped, "behind_steps": self.scheduler.behind(time.monotonic()) if self.scheduler else 0,
-            "watchdog_tripped": self.plant.tripped, "command_publishers": publishers,
-            "latency_p50_ms": lat.total.percentile(50) * 1e3, "latency_p99_ms": lat.total.percentile(99) * 1e3,
-            "latency_max_ms": lat.total.maximum * 1e3,
-            # the same over the last period only (steady-state figures without start-up transients)
-            "window_latency_p50_ms": lat.window.percentile(50) * 1e3,
-            "window_latency_p99_ms": lat.window.percentile(99) * 1e3,
-            "window_commands": lat.window.total,
-        }
-        lat.new_window()
+        sch = self.scheduler
+        problems, values = self.plant.report(
+            late=sch.late_steps if sch else 0, skipped=sch.skipped_steps if sch else 0,
+            behind=sch.behind(time.monotonic()) if sch else 0, rejected=self.rejected, publishers=publishers,
+            waiting=self._timed_out)
         level = diagnostics.WARN if problems else diagnostics.OK
         return diagnostics.status(f"{names.NAMESPACE}/{names.PLANT}", level, "; ".join(problems) or "stepping", values)
 
