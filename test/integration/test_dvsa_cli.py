@@ -187,12 +187,13 @@ def test_scenario_with_the_realistic_profile_runs_the_non_ideal_plant(tmp_path):
     run_dir = only_run(tmp_path / "runs")
     assert "profile realistic" in result.stdout
     run = read_run(run_dir / "bag")
-    # The profile took effect: 0.2 N*m of motor friction against the nominal-model servo makes the motor
-    # stick and lag (1.4 deg RMS measured on the 2 deg move) where the ideal plant stays under 0.1 deg
-    # (check_smoke_run); it still follows the move (below the 2 deg size of it).
+    # The profile took effect: the plant runs the non-ideal effects and the controller is designed for
+    # the drive's delay; the LQR still follows the 2 deg move (0.09 deg RMS measured; below the move's size).
     import json
 
+    plant_log = (run_dir / "logs" / "plant.log").read_text()
+    assert "non-ideal: PlantEffects(coulomb_friction=(0.2, 0.1), gear_efficiency=0.95" in plant_log
     tracking = json.loads((run_dir / "metrics.json").read_text())["tracking"]
-    assert 0.1 < tracking["motor"]["rms_error_deg"] < 2.0, tracking
+    assert tracking["motor"]["rms_error_deg"] < 2.0, tracking
     assert len(run.joint_states) >= 600
     assert leftover_processes(str(tmp_path)) == []
