@@ -126,19 +126,32 @@ class ReferenceHolder:
 
     Before any trajectory the reference holds the first measured position. A trajectory with
     start ``None`` starts at the next sample's time (a stamp of zero on the ``reference`` topic).
+    A trajectory takes over at its start time (until then the one before stays in force), from
+    the state measured then when its first waypoint is later than its start
+    (:meth:`CubicTrajectory.starting_from`): as in JointTrajectoryController, one point is a move.
+
+    ``trajectory`` and ``start`` are the latest received; the one in force is :attr:`active`.
     """
 
     def __init__(self) -> None:
         self.trajectory: CubicTrajectory | None = None
         self.start: float | None = None
+        self._pending = False
+        self._active: CubicTrajectory | None = None
+        self._active_start = 0.0
         self._hold: np.ndarray | None = None
 
     def set(self, trajectory: CubicTrajectory, start: float | None) -> None:
         """Replace the trajectory; ``start`` [s, graph clock] or None for 'at the next sample'."""
-        self.trajectory, self.start = trajectory, start
+        self.trajectory, self.start, self._pending = trajectory, start, True
+
+    @property
+    def active(self) -> CubicTrajectory | None:
+        """The trajectory in force (with the measured start point if one was prepended), or None."""
+        return self._active
 
     def sample(self, t: float, q: ArrayLike, preview_steps: int = 0, dt: float = 1e-3) -> Reference:
-        """The reference at ``t`` [s] given the measured state ``q`` (for the initial hold).
+        """The reference at ``t`` [s] given the measured state ``q`` = [theta_m, theta_m', theta_L, theta_L'].
 
         ``preview_steps`` > 0 (a controller's ``preview_steps``) also fills ``Reference.preview``
         with the next ``preview_steps`` steps of ``dt`` [s].
@@ -146,11 +159,15 @@ class ReferenceHolder:
         q = np.asarray(q, dtype=float)
         if self._hold is None:
             self._hold = q[[0, 2]].copy()
-        if self.trajectory is None:
+        if self._pending and self.trajectory is not None and (self.start is None or t >= self.start):
+            if self.start is None:
+                self.start = t
+            self._active = self.trajectory.starting_from(q[[0, 2]], q[[1, 3]], at=t - self.start)
+            self._active_start, self._pending = self.start, False
+        if self._active is None:
             return Reference.hold(self._hold, preview_steps, dt)
-        if self.start is None:
-            self.start = t
-        ref = self.trajectory.reference(t - self.start)
+        s = t - self._active_start
+        ref = self._active.reference(s)
         if preview_steps > 0:
-            ref = replace(ref, preview=self.trajectory.preview(t - self.start, preview_steps, dt))
+            ref = replace(ref, preview=self._active.preview(s, preview_steps, dt))
         return ref

@@ -2,7 +2,9 @@
 
 Each segment between waypoints i and i+1 is the cubic that matches both positions and both
 velocities. Before the first waypoint the reference is the first point at rest, after the last
-one the last point at rest. Joints are always ``[motor, load]`` (``dvsa_sim.model.JOINTS``).
+one the last point at rest. A trajectory whose first waypoint is later than its start begins at
+the measured state (:meth:`CubicTrajectory.starting_from`, as the controller applies it), so one
+waypoint is enough: the minimum everywhere is one. Joints are always ``[motor, load]`` (``dvsa_sim.model.JOINTS``).
 """
 from __future__ import annotations
 
@@ -168,6 +170,25 @@ class CubicTrajectory:
             if len(row) != len(JOINTS):
                 raise MismatchedLengthError(f"{what}[{i}] has {len(row)} entries, expected {len(JOINTS)} (one per joint)")
         return _finite(rows, what)
+
+    def starting_from(self, position: ArrayLike, velocity: ArrayLike, at: float = 0.0) -> "CubicTrajectory":
+        """This trajectory started at ``at`` [s, its own time] from the measured state, as
+        ros2_controllers' JointTrajectoryController starts one.
+
+        If ``at`` is before the first waypoint, the measured ``position`` [rad] and ``velocity``
+        [rad/s] of [motor, load] become a waypoint at ``at``, so the first segment is the cubic from
+        where the joints are to the first waypoint: one point is a move over its time_from_start,
+        not a step. Otherwise (the first waypoint at 0, or started late past it) it is unchanged.
+        """
+        at = float(at)
+        if not (math.isfinite(at) and at < self.times[0]):
+            return self
+        q = _finite(position, "measured position").reshape(-1)
+        v = _finite(velocity, "measured velocity").reshape(-1)
+        if q.size != len(JOINTS) or v.size != len(JOINTS):
+            raise MismatchedLengthError(f"measured state needs {len(JOINTS)} positions and velocities, "
+                                        f"got {q.size} and {v.size}")
+        return CubicTrajectory([max(at, 0.0), *self.times], [q, *self.positions], [v, *self.velocities])
 
     @property
     def duration(self) -> float:
