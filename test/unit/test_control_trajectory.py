@@ -33,9 +33,12 @@ def test_paper_cubic_is_3_delta_s2_minus_2_delta_s3_with_peak_speed_at_mid_time(
 
 def test_trajectory_holds_first_point_before_and_last_point_after_at_rest():
     traj = CubicTrajectory([0.5, 1.0, 2.0], [[0, 0], [0.1, -0.1], [0.2, 0.3]], [[0, 0], [0.2, 0.1], [0, 0]])
-    for t, expect in ((-1.0, [0, 0]), (0.5, [0, 0]), (2.0, [0.2, 0.3]), (9.0, [0.2, 0.3])):
+    for t, expect in ((-1.0, [0, 0]), (0.4999, [0, 0]), (2.0, [0.2, 0.3]), (9.0, [0.2, 0.3])):
         pos, vel, acc = traj.sample(t)
         assert pos.tolist() == pytest.approx(expect) and vel.tolist() == [0, 0] and acc.tolist() == [0, 0]
+    # The first waypoint itself is the first segment's start: its position, velocity and 2 a2.
+    pos, vel, acc = traj.sample(0.5)
+    assert pos.tolist() == [0, 0] and vel.tolist() == [0, 0] and acc == pytest.approx(2 * traj.coeffs[0][2], abs=1e-12)
     # Interior waypoints are hit with their velocities, from either side (C1 continuity).
     for eps in (-1e-9, 1e-9):
         pos, vel, _ = traj.sample(1.0 + eps)
@@ -91,3 +94,55 @@ def test_reference_holder_holds_the_first_measured_position_then_starts_on_the_n
     holder.set(paper_reference(), None)  # stamp zero: start at the next sample
     assert holder.sample(2.0, [0.0] * 4).position.tolist() == [0.0, 0.0]
     assert holder.sample(3.5, [0.0] * 4).position == pytest.approx([PAPER_ANGLE / 2] * 2)
+
+
+def test_starting_from_prepends_the_measured_state_so_one_point_is_a_cubic_move():
+    one = CubicTrajectory([1.0], [[0.2, -0.1]])
+    moved = one.starting_from([0.05, 0.0], [0.1, -0.2])
+    assert moved.times.tolist() == [0.0, 1.0]
+    pos, vel, _ = moved.sample(1e-12)  # just inside the first segment: the measured state, no step
+    assert pos == pytest.approx([0.05, 0.0], abs=1e-12) and vel == pytest.approx([0.1, -0.2], abs=1e-9)
+    pos, vel, _ = moved.sample(1.0)
+    assert pos.tolist() == pytest.approx([0.2, -0.1]) and vel.tolist() == [0.0, 0.0]
+    # The cubic from (0.05, 0.1 rad/s) to (0.2, 0) over 1 s, at mid time: 0.05 + 0.1 s + a2 s^2 + a3 s^3.
+    a = cubic(0.0, 0.05, 0.1, 1.0, 0.2, 0.0)
+    assert moved.sample(0.5)[0][0] == pytest.approx(poly(a, 0.5)[0], abs=1e-12)
+    # Started late (at 0.4 s) it starts there; a first point at 0, or a start past it, leaves it as it is.
+    assert one.starting_from([0, 0], [0, 0], at=0.4).times.tolist() == [0.4, 1.0]
+    assert one.starting_from([0, 0], [0, 0], at=1.5) is one
+    assert paper_reference().starting_from([0.3, 0.3], [0, 0]) is not None
+    assert paper_reference().starting_from([0.3, 0.3], [0, 0]).times.tolist() == [0.0, 3.0]
+
+
+def test_reference_holder_starts_a_one_point_reference_from_the_measured_state_at_its_start_time():
+    holder = ReferenceHolder()
+    q = [0.05, 0.2, -0.02, -0.1]  # theta_m, theta_m', theta_L, theta_L' [rad, rad/s]
+    holder.sample(0.0, q)
+    holder.set(CubicTrajectory([1.0], [[0.3, 0.3]]), 2.0)  # starts at t = 2 s on the graph clock
+    before = holder.sample(1.5, [0.1, 0.0, 0.1, 0.0])
+    assert before.position.tolist() == [0.05, -0.02]  # the hold in force until the start time
+    at_start = holder.sample(2.0, q)
+    assert at_start.position == pytest.approx([0.05, -0.02], abs=1e-12)  # no step: where the joints are
+    assert at_start.velocity == pytest.approx([0.2, -0.1], abs=1e-12)    # and how they move
+    assert holder.sample(3.0, q).position == pytest.approx([0.3, 0.3], abs=1e-12)
+    assert holder.active is not None and holder.active.times.tolist() == [0.0, 1.0]
+
+
+def test_simulate_a_one_point_reference_is_a_smooth_move_and_a_step_is_not():
+    from dvsa_control.registry import make_controller
+    from dvsa_control.simulate import simulate
+    from dvsa_sim.model import ActuatorParams
+
+    params, target = ActuatorParams(), math.radians(10.0)
+    one = simulate(make_controller("ctc", params, 1e-3), CubicTrajectory([1.0], [[target, target]]), 7, 2.0,
+                   params, initial=(0.05, 0.0, 0.05, 0.0))
+    assert one.reference[0] == pytest.approx([0.05, 0.05], abs=1e-12)  # starts where the joints are
+    assert one.q[-1, [0, 2]] == pytest.approx([target, target], abs=1e-4)
+    # The move needs I_L a + B_L v <= 0.02 * 0.75 + 0.1 * 0.19 = 0.034 N*m (a = 6 dq / T^2, v = 1.5 dq / T,
+    # dq = 0.1245 rad, T = 1 s); 0.05 N*m leaves room for the spring and motor terms.
+    assert np.abs(one.u).max() < 0.05
+    assert np.abs(one.error).max() < 1e-4  # exact model: CTC tracks to rounding of the ZOH
+    # The old behaviour (the target held from t = 0) is a step: over 100 times the torque.
+    step = simulate(make_controller("ctc", params, 1e-3), CubicTrajectory([0.0], [[target, target]]), 7, 2.0,
+                    params, initial=(0.05, 0.0, 0.05, 0.0))
+    assert np.abs(step.u).max() > 100 * np.abs(one.u).max()

@@ -1,10 +1,11 @@
 """Cubic trajectory planning between waypoints (paper Section 5.2), per joint, pure (no ROS).
 
 Each segment between waypoints i and i+1 is the cubic that matches both positions and both
-velocities. Before the first waypoint the reference is the first point at rest, after the last
-one the last point at rest. A trajectory whose first waypoint is later than its start begins at
-the measured state (:meth:`CubicTrajectory.starting_from`, as the controller applies it), so one
-waypoint is enough: the minimum everywhere is one. Joints are always ``[motor, load]`` (``dvsa_sim.model.JOINTS``).
+velocities; it holds from waypoint i (included) to i+1. Before the first waypoint the reference
+is the first point at rest, after the last one the last point at rest. A trajectory whose first
+waypoint is later than its start begins at the measured state (:meth:`CubicTrajectory.starting_from`,
+as the controller applies it), so one waypoint is enough: the minimum everywhere is one.
+Joints are always ``[motor, load]`` (``dvsa_sim.model.JOINTS``).
 """
 from __future__ import annotations
 
@@ -197,7 +198,7 @@ class CubicTrajectory:
 
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position [rad], velocity [rad/s] and acceleration [rad/s^2] of [motor, load] at ``t`` [s]."""
-        if t <= self.times[0] or len(self.coeffs) == 0:
+        if t < self.times[0] or len(self.coeffs) == 0:
             return self.positions[0].copy(), np.zeros(2), np.zeros(2)
         if t >= self.times[-1]:
             return self.positions[-1].copy(), np.zeros(2), np.zeros(2)
@@ -216,10 +217,10 @@ class CubicTrajectory:
         """
         t = t0 + dt * np.arange(n)
         first, last = self.times[0], self.times[-1]
-        if not self.coeffs or t[-1] <= first or t[0] >= last:  # all of it at rest on one end
+        if not self.coeffs or t[-1] < first or t[0] >= last:  # all of it at rest on one end
             return np.tile(self.positions[0] if t[0] < last else self.positions[-1], (n, 1)), np.zeros((n, 2))
         lo = int(np.searchsorted(self.times, t[0], side="right")) - 1
-        if t[0] > first and t[-1] < self.times[lo + 1]:  # inside one segment: the common case, cheap
+        if t[0] >= first and t[-1] < self.times[lo + 1]:  # inside one segment: the common case, cheap
             a, s = self.coeffs[lo], (t - self.times[lo])[:, None]
         else:
             seg = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.coeffs) - 1)
@@ -227,8 +228,8 @@ class CubicTrajectory:
             s = (t - self.times[seg])[:, None]
         pos = a[0] + s * (a[1] + s * (a[2] + s * a[3]))
         vel = a[1] + s * (2 * a[2] + 3 * s * a[3])
-        if t[0] <= first or t[-1] >= last:
-            before, after = t <= first, t >= last
+        if t[0] < first or t[-1] >= last:
+            before, after = t < first, t >= last
             pos[before], pos[after] = self.positions[0], self.positions[-1]
             vel[before | after] = 0.0
         return pos, vel
@@ -241,7 +242,7 @@ class CubicTrajectory:
     def reference(self, t: float) -> Reference:
         """:meth:`sample` at ``t`` [s] as a Reference, with the segment's jerk 6 a3 [rad/s^3]."""
         pos, vel, acc = self.sample(t)
-        inside = self.coeffs and self.times[0] < t < self.times[-1]
+        inside = self.coeffs and self.times[0] <= t < self.times[-1]
         i = int(np.searchsorted(self.times, t, side="right")) - 1
         jerk = 6 * self.coeffs[i][3] if inside else np.zeros(2)
         return Reference(pos, vel, acc, jerk)
