@@ -251,8 +251,8 @@ def crash_under_dvsa(run_dir: Path) -> dict[str, Any]:
     """``dvsa scenario`` with its controller SIGKILLed: the run stops in order and names the node."""
     scenarios = run_dir / "scenarios.yaml"
     scenarios.write_text("scenarios:\n  long:\n    controller: lqr\n    mode: realtime\n    duration: 30\n"
-                         "    stiffness: {bits: 7}\n    trajectory:\n      - {time: 0.0, motor: 0.0, load: 0.0}\n"
-                         "      - {time: 20.0, motor: 1.0, load: 1.0}\n")
+                         "    stiffness: {bits: 7}\n    trajectory:\n      - {time: 0.0, motor_deg: 0.0, load_deg: 0.0}\n"
+                         "      - {time: 20.0, motor_deg: 1.0, load_deg: 1.0}\n")
     runs = run_dir / "runs"
     proc = subprocess.Popen([str(Path(sys.executable).parent / "dvsa"), "--runs", str(runs), "scenario", "long",
                              "--scenarios", str(scenarios)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

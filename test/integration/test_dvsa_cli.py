@@ -67,7 +67,7 @@ def test_unknown_scenario_lists_the_valid_ones(tmp_path):
 def test_malformed_scenario_file_names_the_key_and_line(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("scenarios:\n  x:\n    controller: pid\n    stiffness: {bits: 7}\n    duration: 1\n"
-                   "    trajectory: [{time: 0, motor: 0, load: 0}, {time: 1, motor: 1, load: 1}]\n")
+                   "    trajectory: [{time: 0, motor_deg: 0, load_deg: 0}, {time: 1, motor_deg: 1, load_deg: 1}]\n")
     result = dvsa("--runs", str(tmp_path / "runs"), "scenario", "x", "--scenarios", str(bad), cwd=tmp_path, timeout=60)
     assert result.returncode == 2
     assert "'controller' (line 3)" in result.stderr and "registered: ctc, lqr, mpc" in result.stderr

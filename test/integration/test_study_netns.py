@@ -22,7 +22,7 @@ seed: 7
 scenario:
   duration: 0.4
   stiffness: {bits: 2, schedule: [[0.2, 7]]}
-  trajectory: [{time: 0.0, motor: 0.0, load: 0.0}, {time: 0.3, motor: 2.0, load: 1.0}]
+  trajectory: [{time: 0.0, motor_deg: 0.0, load_deg: 0.0}, {time: 0.3, motor_deg: 2.0, load_deg: 1.0}]
 controllers: [lqr, ctc]
 parameters:
   K0: {dist: uniform, low: 0.95, high: 1.05}

@@ -1,5 +1,6 @@
 """Cubic trajectory planning (paper 5.2) and the reference a controller holds (pure, no ROS)."""
 import math
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -146,3 +147,26 @@ def test_simulate_a_one_point_reference_is_a_smooth_move_and_a_step_is_not():
     step = simulate(make_controller("ctc", params, 1e-3), CubicTrajectory([0.0], [[target, target]]), 7, 2.0,
                     params, initial=(0.05, 0.0, 0.05, 0.0))
     assert np.abs(step.u).max() > 100 * np.abs(one.u).max()
+
+
+def test_scenario_files_follow_the_topic_rule_one_waypoint_minimum_degrees_named_so(tmp_path):
+    from dvsa_bringup import scenarios
+
+    def scenario(points: str) -> str:
+        return ("scenarios:\n  a:\n    controller: lqr\n    duration: 2\n    stiffness: {bits: 7}\n"
+                f"    trajectory: {points}\n")
+
+    f = tmp_path / "s.yaml"
+    f.write_text(scenario("[{time: 1.0, motor_deg: 5.0, load_deg: -5.0, load_velocity_deg_s: 0.0}]"))
+    (wp,) = scenarios.load_file(f)[0]["a"].trajectory
+    assert wp.time == 1.0 and wp.position == pytest.approx((math.radians(5.0), math.radians(-5.0)), rel=1e-15)
+    for points, words in (("[{time: 1.0, motor: 5.0, load: 5.0}]", "'motor', 'load' renamed to 'motor_deg', 'load_deg'"),
+                          ("[{time: 0, motor_deg: 0, load_deg: 0, motor_velocity: 1}]", "renamed to 'motor_velocity_deg_s'"),
+                          ("[]", "at least 1 waypoint"), ("[{time: 1.0, motor_deg: 5.0}]", "needs load_deg"),
+                          ("[{time: -1, motor_deg: 0, load_deg: 0}]", "negative")):
+        f.write_text(scenario(points))
+        with pytest.raises(scenarios.ScenarioError, match=re.escape(words)):
+            scenarios.load_file(f)
+    # The shipped files read under the rule (their waypoints in degrees, converted to radians).
+    shipped, _ = scenarios.load_file()
+    assert shipped["paper-lqr-bits7"].trajectory[-1].position == pytest.approx((PAPER_ANGLE, PAPER_ANGLE), rel=1e-15)

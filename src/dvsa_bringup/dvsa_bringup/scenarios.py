@@ -23,6 +23,8 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class Waypoint:
+    """One waypoint, converted: the file gives degrees (``motor_deg``, ``load_deg``), this holds radians."""
+
     time: float                      # s from the trajectory start
     position: tuple[float, float]    # rad [motor, load]
     velocity: tuple[float, float]    # rad/s
@@ -146,18 +148,48 @@ def _number(value: Any, where: str) -> float:
     return float(value)
 
 
-def _trajectory(points: Any, where: str) -> tuple[Waypoint, ...]:
-    if not isinstance(points, list) or len(points) < 2:
-        raise ScenarioError(f"{where}: needs a list of at least 2 waypoints")
+# Waypoint keys of scenario files: degrees only where the key says so (the topic takes radians).
+POSITION_KEYS = tuple(f"{j}_deg" for j in JOINTS)               # deg
+VELOCITY_KEYS = tuple(f"{j}_velocity_deg_s" for j in JOINTS)    # deg/s
+WAYPOINT_KEYS = ("time", *POSITION_KEYS, *VELOCITY_KEYS)
+_RENAMED = {**{j: f"{j}_deg" for j in JOINTS}, **{f"{j}_velocity": f"{j}_velocity_deg_s" for j in JOINTS}}
+
+
+def parse_waypoints(points: Any, where: str) -> tuple[Waypoint, ...]:
+    """Waypoints of a scenario file (the rule of the ``reference`` topic: at least one, times increasing).
+
+    Each is ``{time: s, motor_deg: deg, load_deg: deg}`` with optional ``motor_velocity_deg_s`` and
+    ``load_velocity_deg_s`` [deg/s, default 0]; ``time`` is from the trajectory's start, >= 0. A
+    first waypoint later than 0 is reached by a cubic from the measured state (as on the topic).
+    Returned in rad and rad/s; errors (:class:`ScenarioError`) name ``where`` and the waypoint.
+    """
+    if not isinstance(points, list) or len(points) < 1:
+        raise ScenarioError(f"{where}: needs a list of at least 1 waypoint "
+                            "({time: s, motor_deg: deg, load_deg: deg})")
     out: list[Waypoint] = []
     for i, p in enumerate(points):
         here = f"{where}, waypoint {i}"
-        if not isinstance(p, dict) or "time" not in p or any(j not in p for j in JOINTS):
-            raise ScenarioError(f"{here}: needs time, motor and load (degrees)")
+        if not isinstance(p, dict):
+            raise ScenarioError(f"{here}: must be a mapping {{time, motor_deg, load_deg}}")
+        old = [k for k in p if k in _RENAMED]
+        if old:
+            raise ScenarioError(f"{here}: {', '.join(map(repr, old))} renamed to "
+                                f"{', '.join(repr(_RENAMED[k]) for k in old)} (angles in degrees, named so)")
+        unknown = [k for k in p if k not in WAYPOINT_KEYS]
+        if unknown:
+            raise ScenarioError(f"{here}: unknown keys {unknown}; valid: {', '.join(WAYPOINT_KEYS)}")
+        missing = [k for k in ("time", *POSITION_KEYS) if k not in p]
+        if missing:
+            raise ScenarioError(f"{here}: needs {', '.join(missing)} (time in s, angles in degrees)")
         t = _number(p["time"], here + " time")
+        if t < 0:
+            raise ScenarioError(f"{here}: time {t} s is negative (times are from the trajectory's start)")
         if out and t <= out[-1].time:
             raise ScenarioError(f"{here}: times must increase ({t} after {out[-1].time})")
-        pos = tuple(math.radians(_number(p[j], f"{here} {j}")) for j in JOINTS)
-        vel = tuple(math.radians(_number(p.get(f"{j}_velocity", 0.0), f"{here} {j}_velocity")) for j in JOINTS)
+        pos = tuple(math.radians(_number(p[k], f"{here} {k}")) for k in POSITION_KEYS)
+        vel = tuple(math.radians(_number(p.get(k, 0.0), f"{here} {k}")) for k in VELOCITY_KEYS)
         out.append(Waypoint(t, pos, vel))  # type: ignore[arg-type]
     return tuple(out)
+
+
+_trajectory = parse_waypoints

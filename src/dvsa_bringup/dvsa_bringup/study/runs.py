@@ -29,7 +29,8 @@ spectral radius of the linear closed loop (NaN when the law has no linear form).
 
 def trajectory(study: Study) -> CubicTrajectory:
     s = study.scenario
-    return CubicTrajectory(s.times, s.positions, s.velocities)
+    # Every run starts at rest at 0: the batched path then starts a late first waypoint as simulate() does.
+    return CubicTrajectory(s.times, s.positions, s.velocities).starting_from([0.0, 0.0], [0.0, 0.0])
 
 
 def plan(study: Study) -> ClutchPlan:

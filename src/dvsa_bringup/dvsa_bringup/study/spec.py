@@ -208,7 +208,7 @@ def _scenario(data: Lined, at: _Where, path: Path) -> ScenarioSpec:
                             dict(sc.extra_parameters))
     if not isinstance(raw, dict):
         raise at(data, "scenario", "a scenario name of config/scenarios.yaml, or a mapping with duration, "
-                                   "stiffness {bits, schedule} and trajectory (waypoints in degrees)")
+                                   "stiffness {bits, schedule} and trajectory ({time, motor_deg, load_deg} waypoints)")
     from dvsa_control.trajectory import CubicTrajectory
     from dvsa_sim.clutch import validate_schedule
     from dvsa_sim.model import check_bits
@@ -224,15 +224,14 @@ def _scenario(data: Lined, at: _Where, path: Path) -> ScenarioSpec:
         schedule = validate_schedule([float(t) for t, _ in sched], [int(b) for _, b in sched], 0.0) if sched else ()
     except Exception as exc:  # noqa: BLE001 - reworded with the key and line
         raise at(raw, "stiffness", f"{exc}; give {{bits: 0..7, schedule: [[t, bits], ...]}}") from None
-    points = raw.get("trajectory")
-    try:
-        times = tuple(float(p["time"]) for p in points)
-        pos = tuple((math.radians(p["motor"]), math.radians(p["load"])) for p in points)
-        vel = tuple((math.radians(p.get("motor_velocity", 0.0)), math.radians(p.get("load_velocity", 0.0)))
-                    for p in points)
+    try:  # the waypoint rule of config/scenarios.yaml (motor_deg, load_deg; at least one)
+        waypoints = scenarios.parse_waypoints(raw.get("trajectory"), "trajectory")
+        times = tuple(w.time for w in waypoints)
+        pos = tuple(w.position for w in waypoints)
+        vel = tuple(w.velocity for w in waypoints)
         CubicTrajectory(times, pos, vel)
     except Exception as exc:  # noqa: BLE001 - reworded with the key and line
-        raise at(raw, "trajectory", f"{exc}; give a list of {{time, motor, load}} waypoints (s, deg)") from None
+        raise at(raw, "trajectory", f"{exc}") from None
     return ScenarioSpec(f"{path.stem}-inline", duration, bits, schedule, times, pos, vel)
 
 
