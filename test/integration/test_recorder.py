@@ -294,3 +294,61 @@ def test_default_output_is_a_fresh_run_folder_and_names_cannot_escape_it(tmp_pat
     for bad in ("../up", "a/b", ".hidden", ""):
         with pytest.raises(UnsafeNameError, match="plain name"):
             resolve_output("", str(tmp_path / "runs"), bad, now)
+
+
+def test_reference_is_recorded_whatever_durability_its_publisher_offers(ros: rclpy.context.Context,
+                                                                        tmp_path: Path) -> None:
+    """A default-QoS (volatile) reference and a latched one sent before the recorder started are
+    both in the bag, each once: a latched message live reaches both of the recorder's
+    subscriptions and is written once (the twins are paired)."""
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    def reference(position: float) -> JointTrajectory:
+        point = JointTrajectoryPoint(positions=[position, position])
+        point.time_from_start.sec = 1
+        return JointTrajectory(joint_names=["motor", "load"], points=[point])
+
+    user = rclpy.create_node("test_user", namespace="/dvsa", context=ros)
+    latched = user.create_publisher(JointTrajectory, "reference", qos.LATCHED)
+    volatile = user.create_publisher(JointTrajectory, "reference", 10)  # rclpy's default: reliable, volatile
+    latched.publish(reference(0.1))  # before the recorder exists: only its latched subscription gets it
+    out = tmp_path / "bag"
+    recorder = RecorderNode(context=ros, parameter_overrides=[Parameter("output", value=str(out))])
+    executor = EventsExecutor(context=ros)
+    executor.add_node(recorder)
+    executor.add_node(user)
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin, daemon=True)
+    spinner.start()
+    try:
+        deadline = time.monotonic() + 20.0
+        # The volatile publisher matches the recorder's volatile subscription only, the latched one both;
+        # matched on both sides (a writer may see the reader before the reader sees the writer).
+        subs = [s for s in recorder.subscriptions if s.topic_name == "/dvsa/reference"]
+        while (volatile.get_subscription_count() < 1 or latched.get_subscription_count() < 2
+               or [s.get_publisher_count() for s in subs] != [2, 1]):
+            assert time.monotonic() < deadline, "the recorder's two reference subscriptions did not match"
+            time.sleep(0.01)
+        while recorder.counts()[bag.REFERENCE] < 1 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        volatile.publish(reference(0.2))
+        latched.publish(reference(0.3))  # at once (a burst: depth 1 lost 0.2); reaches both subscriptions, written once
+        while recorder.counts()[bag.REFERENCE] < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.5)  # any wrongly kept twin would arrive within this (delivery takes ms)
+    finally:
+        stop.set()
+        spinner.join(5.0)
+        recorder.close()
+        executor.shutdown(timeout_sec=1.0)
+        recorder.destroy_node()
+        user.destroy_node()
+    run = bag.read_run(out)
+    got = [r["points"][0]["positions"][0] for r in run.references]
+    assert got == [pytest.approx(0.1), pytest.approx(0.2), pytest.approx(0.3)], got
+    assert run.references[0]["points"][0]["time_from_start"] == pytest.approx(1.0)

@@ -5,18 +5,28 @@ which owns the bag (it flushes every ``flush_period`` s: a SIGKILL loses at most
 The bag folder is :func:`~dvsa_bringup.runs.resolve_output`'s. A message's log time is its receive
 time [ns since the epoch, system clock], read in the callback as ``ros2 bag record`` does
 (``MessageInfo.received_timestamp`` would crash the 7.1.6 EventsExecutor: ``SystemError``).
+
+Every publisher is recorded whatever durability it offers, as ``ros2 bag record`` adapts its
+request to the offers (rosbag2_transport ``adapt_request_to_offers``). rosbag2 picks one
+durability when the first publishers appear; we subscribe twice instead, as the controllers do
+(``dvsa_control.loop``): a VOLATILE subscription matches every publisher, latched or not, and a
+TRANSIENT_LOCAL one gets what a latched publisher sent before we matched. No re-subscription, so
+no gap while publishers come and go, and no dependence on who is discovered first. The two
+deliveries of one latched message are paired and one is dropped (:class:`TwinFilter`).
 """
 from __future__ import annotations
 
 import sys
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from dvsa_interfaces.msg import ActuatorState, ClutchState, IdentificationResult
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -59,6 +69,52 @@ TOPICS: tuple[TopicSpec, ...] = (
 )
 
 
+class TwinFilter:
+    """Pairs the deliveries of one message by the volatile and the transient-local subscription.
+
+    ``keep(data, latched, now)`` is False for the second of a pair: the same bytes already taken
+    by the *other* subscription within ``window`` [s] and not yet paired. Twins arrive within the
+    delivery latency (ms; this host stalls up to 66 ms, notes/ros-on-pip.md), a replay on matching
+    within a discovery round; 2 s bounds both with margin. Equal messages on one subscription are
+    never paired with each other, so a publisher re-sending the same message is recorded each time.
+    """
+
+    def __init__(self, window: float = 2.0, capacity: int = 256) -> None:
+        self.window, self.capacity = window, capacity
+        self._unpaired: OrderedDict[bytes, list[float]] = OrderedDict()  # data -> [volatile, latched] times
+        self.dropped = 0
+
+    def keep(self, data: bytes, latched: bool, now: float) -> bool:
+        while self._unpaired:  # forget what is older than the window
+            oldest = next(iter(self._unpaired.values()))
+            if now - max(oldest) <= self.window:
+                break
+            self._unpaired.popitem(last=False)
+        times = self._unpaired.get(data)
+        other, mine = (0, 1) if latched else (1, 0)
+        if times is not None and now - times[other] <= self.window:
+            del self._unpaired[data]
+            self.dropped += 1
+            return False
+        times = [float("-inf"), float("-inf")]
+        times[mine] = now
+        self._unpaired[data] = times
+        self._unpaired.move_to_end(data)
+        if len(self._unpaired) > self.capacity:
+            self._unpaired.popitem(last=False)
+        return True
+
+
+TWIN_DEPTH = 100
+"""Depth of both subscriptions of a latched topic: a latched publisher keeps 1, but a burst (a user's
+references sent back to back) must not overwrite one before the callback takes it."""
+
+
+def _durability(profile: QoSProfile, durability: DurabilityPolicy) -> QoSProfile:
+    return QoSProfile(history=profile.history, depth=max(profile.depth, TWIN_DEPTH), reliability=profile.reliability,
+                      durability=durability)
+
+
 class RecorderNode(Node):
     """Subscribes raw to every graph topic and writes them to a rosbag2; publishes nothing."""
 
@@ -77,8 +133,22 @@ class RecorderNode(Node):
         self.writer = ThreadedBagWriter(self.bag_path, connections, TypeLibrary.for_graph(), storage, flush_period,
                                         on_error=lambda msg: self.get_logger().error(msg))
         try:
-            self._subs = [self.create_subscription(spec.msg_class, spec.name, self._callback(i), spec.subscribe,
-                                                   raw=True) for i, spec in enumerate(TOPICS)]
+            self._subs = []
+            for i, spec in enumerate(TOPICS):
+                if spec.subscribe.durability != DurabilityPolicy.TRANSIENT_LOCAL:
+                    self._subs.append(self.create_subscription(spec.msg_class, spec.name, self._callback(i),
+                                                               spec.subscribe, raw=True))
+                    continue
+                twins = TwinFilter()  # one per topic: latched topics take both durabilities
+                self._subs.append(self.create_subscription(
+                    spec.msg_class, spec.name, self._callback(i, twins, False),
+                    _durability(spec.subscribe, DurabilityPolicy.VOLATILE), raw=True))
+                # A volatile publisher cannot match this one, by design (the volatile twin takes it):
+                # rclpy would warn "incompatible QoS" for each, so the event is taken silently.
+                self._subs.append(self.create_subscription(
+                    spec.msg_class, spec.name, self._callback(i, twins, True),
+                    _durability(spec.subscribe, DurabilityPolicy.TRANSIENT_LOCAL), raw=True,
+                    event_callbacks=SubscriptionEventCallbacks(incompatible_qos=lambda _event: None)))
         except BaseException:
             self.writer.close()  # leave a complete (empty) bag, not an open one
             raise
@@ -88,16 +158,22 @@ class RecorderNode(Node):
         self.get_logger().info(f"recording {len(TOPICS)} topics to {self.bag_path} ({storage}, "
                                f"flush every {flush_period:g} s)")
 
-    def _callback(self, index: int) -> Callable[[bytes], None]:
+    def _callback(self, index: int, twins: TwinFilter | None = None, latched: bool = False) -> Callable[[bytes], None]:
         put, now = self.writer.put, time.time_ns
+        if twins is None:
+            def on_message(data: bytes) -> None:
+                put(index, now(), data)
+            return on_message
 
-        def on_message(data: bytes) -> None:
-            put(index, now(), data)
+        def on_either(data: bytes) -> None:
+            if twins.keep(data, latched, time.monotonic()):
+                put(index, now(), data)
 
-        return on_message
+        return on_either
 
     def _check_publisher_qos(self) -> None:
-        """Warn once per topic if a publisher's reliability or durability differs from the bag's metadata.
+        """Warn once per topic if a publisher's reliability or durability differs from the bag's metadata
+        (durability only on topics not taken both ways: a latched topic records either).
 
         Discovery reports only those two (history and depth come back UNKNOWN/0), so only they are compared.
         """
@@ -107,9 +183,10 @@ class RecorderNode(Node):
                 continue
             self._checked.add(i)
             want = (spec.offered.reliability, spec.offered.durability)
+            either = spec.subscribe.durability == DurabilityPolicy.TRANSIENT_LOCAL  # recorded either way
             for info in infos:
                 got = (info.qos_profile.reliability, info.qos_profile.durability)
-                if got != want:
+                if got[0] != want[0] or (got[1] != want[1] and not either):
                     self.get_logger().warning(
                         f"{spec.name}: {info.node_namespace}/{info.node_name} offers {got[0].name}/{got[1].name}, "
                         f"the bag's metadata says {want[0].name}/{want[1].name}")
