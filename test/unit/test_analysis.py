@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -389,3 +390,53 @@ def test_analyze_copes_with_a_bag_of_joint_states_only(tmp_path: Path) -> None:
     result = analyze(path)
     assert "error" not in result["files"] and result["power"]["total"]["energy_J"] == pytest.approx(2 * 2 * 0.099)
     shutil.rmtree(path.with_name("only-analysis"))
+
+
+def test_analyze_a_window_and_the_span_of_a_reference(synthetic_bag: Path, tmp_path: Path) -> None:
+    from dvsa_bringup.analysis import WindowError, reference_span
+
+    run = bag.read_run(synthetic_bag)
+    # The reference has stamp 0 (start at the next joint state: t = 0) and its last point at 3 s.
+    assert reference_span(run) == pytest.approx((0.0, 3.0))
+    result = analyze(synthetic_bag, tmp_path / "w", t_from=1.0, t_to=2.0)
+    saved = json.loads(Path(result["files"]["metrics_json"]).read_text())
+    assert saved["window_s"] == {"from": 1.0, "to": 2.0, "span": None}
+    assert saved["tracking"]["samples"] == 1001  # stamps 1.000 .. 2.000 s at 1 kHz
+    assert saved["stiffness"]["initial_bits"] == 5 and saved["stiffness"]["final_bits"] == 7
+    assert saved["torque"]["applied_saturated_s"]["T_ext"] == 0.0  # the saturation was at 0.5 s
+    spanned = analyze(synthetic_bag, tmp_path / "s", span="reference", t_to=0.55)
+    assert spanned["window_s"] == {"from": 0.0, "to": 0.55, "span": "reference"}
+    assert spanned["torque"]["applied_saturated_s"]["T_ext"] == pytest.approx(0.05, abs=1.5e-3)
+    # The synthetic plant counted no watchdog, late or skipped step: trustworthy, in metrics.json.
+    assert saved["trust"]["trustworthy"] is True and saved["trust"]["counts"]["steps"] == 1001
+    for kwargs, words in ((dict(t_from=5.0), "no joint states in [5, inf] s: the bag spans 0 to 3 s"),
+                          (dict(t_from=2.0, t_to=1.0), "--from 2.0 s is after --to 1.0 s"),
+                          (dict(span="reference:3"), "reference 3: the bag holds 1"),
+                          (dict(span="settling"), "give 'reference' (the last one) or 'reference:N'"),
+                          (dict(tolerance=0.0), "--tolerance must be a positive number of rad")):
+        with pytest.raises(WindowError, match=re.escape(words)):
+            analyze(synthetic_bag, tmp_path / "bad", **kwargs)
+
+
+def test_figure_titles_name_what_is_drawn_and_the_error_panel_is_logarithmic(synthetic_bag: Path,
+                                                                             tmp_path: Path,
+                                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    from matplotlib.figure import Figure
+
+    from dvsa_bringup import analysis
+
+    drawn: dict[str, Figure] = {}
+    monkeypatch.setattr(Figure, "savefig", lambda self, path, **_: drawn.__setitem__(Path(path).stem, self))
+    run = bag.read_run(synthetic_bag)
+    analysis.plot_response(run, tmp_path / "response.png")
+    analysis.plot_inputs(run, tmp_path / "inputs.png", 35.0)
+    analysis.plot_error(run, tmp_path / "error.png", tolerance=2e-3)
+    titles = {k: f.axes[0].get_title() for k, f in drawn.items()}
+    assert titles["response"].startswith("Response: motor θm (top), load θL (bottom)")
+    assert titles["inputs"].startswith("Inputs: motor torque T_in (top), load torque T_ext (bottom)")
+    assert titles["error"].startswith("Tracking error of motor θm and load θL")
+    log_axis = drawn["error"].axes[1]
+    assert log_axis.get_yscale() == "log"
+    # The band's upper edge is the tolerance; the load's 2 mrad offset sits on it, the motor's 1 mrad inside.
+    band = [p for p in log_axis.patches][0].get_extents()
+    assert band is not None and log_axis.get_legend_handles_labels()[1][-1] == "within 0.002 rad"

@@ -12,7 +12,7 @@ from dvsa_common.rosutil import keep_dds_local
 from dvsa_control import registry
 
 from . import runner, scenarios
-from .analysis import analyze
+from .analysis import add_window_options, analyze, trust_line, window_options
 from .errors import BagError, RunFolderError
 from .graph import NodeDied, NodeLost, NodeStartError
 from .paper import run_paper
@@ -52,6 +52,7 @@ def parser() -> argparse.ArgumentParser:
     an = sub.add_parser("analyze", help="metrics and figures of a bag recorded by the graph")
     an.add_argument("bag", type=Path)
     an.add_argument("--out", type=Path, default=None, help="where to write metrics.json and figures")
+    add_window_options(an)
     from .study import add_parser as add_study_parser
 
     add_study_parser(sub)
@@ -136,10 +137,11 @@ def dispatch(args: argparse.Namespace) -> int:
         return run_study(args)
     if args.command == "analyze":
         try:
-            summary = analyze(args.bag, args.out)
+            summary = analyze(args.bag, args.out, **window_options(args))
         except BagError as exc:
             raise UsageError(str(exc)) from None
         print_summary(summary)
+        print(trust_line(summary))
         return 0
     raise UsageError(f"unknown command {args.command!r}")
 

@@ -11,6 +11,7 @@ from typing import Any, Sequence
 import numpy as np
 from dvsa_sim.model import JOINTS as AXES
 
+from . import trust
 from .bag import Run
 from .errors import MetricsError
 from .metrics import (answer_latency, energy, interarrival, mean_power, missing_steps, peak_abs, percentiles,
@@ -117,6 +118,9 @@ def summarize(run: Run, torque_limit: float = 35.0, band_fraction: float = 0.02,
             "unanswered": int(np.sum(np.isnan(from_arrival))),
         }
     out["timing"] = timing
+    if len(act):  # the verdict the supervisor gives live, on the counts of this span
+        out["trust"] = trust.verdict(trust.counts_from_series(act.watchdog_tripped, act.late_steps, act.skipped_steps,
+                                                              act.step)).as_dict()
     out["identification"] = list(run.identification)
     return _clean(out)
 
