@@ -1,6 +1,7 @@
 """Running the graph: one scenario, the identification, or an open-ended ``dvsa up`` session."""
 from __future__ import annotations
 
+import os
 import signal
 import threading
 from dataclasses import dataclass
@@ -12,7 +13,7 @@ from dvsa_common.config import default_parameter_file
 
 from dvsa_control import registry
 
-from .graph import Graph, NodeStartError, executable
+from .graph import Graph, NodeStartError, dds_environment, executable
 from .scenarios import Scenario
 from .supervisor import Supervisor, wall_bound
 
@@ -184,7 +185,8 @@ def run_up(controller: str, mode: str, run_dir: Path, params_files: Sequence[Pat
             sup.wait(lambda: sup.diagnostic(ctrl, "commands_sent") > 0, 60.0, f"{ctrl} to answer the plant")
             where = external_bag(sup) if "recorder" in external else str(bag)
             elsewhere = f"; external: {', '.join(sorted(external))}" if external else ""
-            say(f"graph up ({mode}, {controller}); recording to {where}; logs in {run_dir / 'logs'}{elsewhere}. "
+            say(f"graph up ({mode}, {controller}); ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID') or 0}, "
+                f"discovery {dds_environment(network)['ROS_AUTOMATIC_DISCOVERY_RANGE']}; recording to {where}; logs in {run_dir / 'logs'}{elsewhere}. "
                 "Ctrl-C stops.")
             sup.wait(flag.is_set, float("inf"), "Ctrl-C")
             say("stopping: " + ", ".join(n for stage in STOP_ORDER for n in stage if n in graph.nodes))
