@@ -191,11 +191,14 @@ def plot_error(run: Run, path: Path, tolerance: float = DEFAULT_TOLERANCE) -> Pa
     t = js.t[i]
     for k, name in enumerate(("θm (motor)", "θL (load)")):
         top.plot(t, np.degrees(err[:, k]), label=f"{name} error")
-        # Exact zeros have no place on a log axis: drawn at a floor well under the band.
-        bottom.plot(t, np.maximum(np.abs(err[:, k]), tolerance * 1e-6), label=f"|{name} error|")
+        # Exact zeros have no place on a log axis: drawn at a floor three decades under the band.
+        bottom.plot(t, np.maximum(np.abs(err[:, k]), tolerance * 1e-3), label=f"|{name} error|")
     top.set_ylabel("response − reference [deg]")
     bottom.set_yscale("log")
-    bottom.axhspan(tolerance * 1e-6, tolerance, color="tab:green", alpha=0.12, label=f"within {tolerance:g} rad")
+    positive = np.abs(err)[np.abs(err) > 0]
+    floor = max(tolerance * 1e-3, 0.3 * float(positive.min())) if positive.size else tolerance * 1e-3
+    bottom.axhspan(floor, tolerance, color="tab:green", alpha=0.12, label=f"within {tolerance:g} rad")
+    bottom.set_ylim(bottom=min(floor, 0.3 * tolerance))
     bottom.axhline(tolerance, color="tab:green", linestyle="--", linewidth=0.8)
     bottom.set_ylabel("|response − reference| [rad]")
     bottom.set_xlabel("t [s]")
@@ -203,8 +206,8 @@ def plot_error(run: Run, path: Path, tolerance: float = DEFAULT_TOLERANCE) -> Pa
         ax.grid(True, alpha=0.3, which="both" if ax is bottom else "major")
         ax.legend(fontsize=8, loc="upper right")
         _mark_switches(ax, run, label=ax is top)
-    top.set_title(_title(run, f"Tracking error of motor θm and load θL: signed (top), magnitude on a log "
-                              f"scale with the {tolerance:g} rad band (bottom)"), fontsize=9)
+    top.set_title(_title(run, f"Tracking error of motor θm and load θL\nsigned (top); magnitude on a log "
+                              f"scale, band {tolerance:g} rad (bottom)"), fontsize=9)
     fig.savefig(path)
     return path
 

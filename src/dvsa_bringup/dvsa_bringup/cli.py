@@ -127,7 +127,7 @@ def dispatch(args: argparse.Namespace) -> int:
             restore()
         summary = analyze(result.bag, run_dir)
         print_summary(summary)
-        print(f"bag: {result.bag}\nmetrics and figures: {run_dir}")
+        print(f"{trust_line(summary)}\nbag: {result.bag}\nmetrics and figures: {run_dir}")
         return 0
     if args.command == "paper":
         return run_paper(args)
