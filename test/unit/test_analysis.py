@@ -87,7 +87,9 @@ class Synth:
             header=self._h(ns), side="motor", bits=7, k_eq=50.12, method="log_decrement", initial_condition=0.1,
             damped_period=0.04, damped_frequency=25.0, natural_frequency=25.1, damping_ratio=0.03,
             log_decrement=0.19, cycles=10, inertia=0.005, damping=0.05, inertia_error=0.001,
-            damping_error=float("nan"), success=True, message="ok")
+            damping_error=float("nan"), success=True, message="ok",
+            **{k: float("nan") for k in ("coulomb_friction", "coulomb_friction_error", "inertia_ci", "damping_ci",
+                                         "coulomb_friction_ci")})
         return self.ts.serialize_cdr(msg, "dvsa_interfaces/msg/IdentificationResult")
 
     def clock(self, ns: int) -> bytes:
