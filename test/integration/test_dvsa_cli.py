@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from dvsa_control import registry
 
 from dvsa_bringup.bag import read_run
 
@@ -70,7 +71,7 @@ def test_malformed_scenario_file_names_the_key_and_line(tmp_path):
                    "    trajectory: [{time: 0, motor_deg: 0, load_deg: 0}, {time: 1, motor_deg: 1, load_deg: 1}]\n")
     result = dvsa("--runs", str(tmp_path / "runs"), "scenario", "x", "--scenarios", str(bad), cwd=tmp_path, timeout=60)
     assert result.returncode == 2
-    assert "'controller' (line 3)" in result.stderr and "registered: ctc, lqr, mpc" in result.stderr
+    assert "'controller' (line 3)" in result.stderr and f"registered: {', '.join(registry.names())}" in result.stderr
 
 
 def test_analyze_refuses_a_path_that_is_not_a_bag(tmp_path):
@@ -160,8 +161,8 @@ def test_a_node_that_fails_to_start_is_named_and_nothing_is_left_running(tmp_pat
 
 @pytest.mark.parametrize("args, message", [
     (("scenario", "smoke", "--external", "planet"),
-     "--external 'planet' is not a node dvsa starts; valid: plant, clutch_manager, recorder, ctc_controller, "
-     "lqr_controller, mpc_controller"),
+     "--external 'planet' is not a node dvsa starts; valid: plant, clutch_manager, recorder, "
+     + ", ".join(registry.node_name(k) for k in registry.names())),
     (("scenario", "smoke", "--external", "recorder"), "--external recorder is for `dvsa up` only"),
     (("up", "--controller", "lqr", "--external", "ctc_controller"),
      "--external ctc_controller but this run's controller is lqr"),

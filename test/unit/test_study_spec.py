@@ -4,6 +4,7 @@ from __future__ import annotations
 import textwrap
 
 import pytest
+from dvsa_control import registry
 
 from dvsa_bringup.study import spec
 from dvsa_bringup.study.cli import main
@@ -72,7 +73,7 @@ def test_a_normal_ratio_that_can_go_negative_is_refused(tmp_path):
 
 
 def test_unknown_controller_and_option(tmp_path):
-    assert "registered: ctc, lqr, mpc" in refused(tmp_path, GOOD.replace("[lqr, ctc]", "[lqr, pid]"))
+    assert f"registered: {', '.join(registry.names())}" in refused(tmp_path, GOOD.replace("[lqr, ctc]", "[lqr, pid]"))
     msg = refused(tmp_path, GOOD.replace("[lqr, ctc]", "[{kind: ctc, options: {kq: 3}}]"))
     assert "'kq'" in msg and "kp" in msg
 

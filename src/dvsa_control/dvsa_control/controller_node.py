@@ -24,6 +24,7 @@ from dvsa_sim.commands import order_by_joint
 from dvsa_sim.errors import DvsaInputError
 from dvsa_sim.model import JOINTS, ActuatorParams
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -87,8 +88,10 @@ class ControllerNode(Node):
         self._references = DuplicateFilter()
         self.create_subscription(JointTrajectory, names.REFERENCE, lambda m: self._on_reference(m, False),
                                  qos.COMMAND_TOPIC, raw=True)
+        # A volatile publisher cannot serve the latched subscription: that mismatch is expected, not a fault.
         self.create_subscription(JointTrajectory, names.REFERENCE, lambda m: self._on_reference(m, True),
-                                 qos.LATCHED, raw=True)
+                                 qos.LATCHED, raw=True,
+                                 event_callbacks=SubscriptionEventCallbacks(incompatible_qos=lambda _e: None))
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         # Wall clock: the status keeps coming while a lockstep run is paused.
         self.create_timer(1.0, self._publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
