@@ -17,16 +17,9 @@ DOMAIN_ID = int(os.environ["ROS_DOMAIN_ID"])
 
 
 @pytest.fixture
-def ros_context() -> Iterator[object]:
-    """An initialised rclpy Context on this run's domain, shut down afterwards."""
-    rclpy = pytest.importorskip("rclpy")
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    try:
-        yield context
-    finally:
-        if context.ok():
-            rclpy.shutdown(context=context)
+def ros_context(dvsa_ros_context: object) -> object:
+    """An initialised rclpy Context on this run's domain (the kit's fixture), shut down afterwards."""
+    return dvsa_ros_context
 
 
 def spin_until(executor, condition: Callable[[], bool], timeout: float, slice_s: float = 0.01) -> bool:

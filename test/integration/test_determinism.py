@@ -35,8 +35,8 @@ scenarios:
     duration: 0.3
     stiffness: {bits: 2, schedule: [[0.1, 5], [0.2, 7]]}
     trajectory:
-      - {time: 0.0, motor: 0.0, load: 0.0}
-      - {time: 0.25, motor: 2.0, load: 1.0}
+      - {time: 0.0, motor_deg: 0.0, load_deg: 0.0}
+      - {time: 0.25, motor_deg: 2.0, load_deg: 1.0}
 """
 
 

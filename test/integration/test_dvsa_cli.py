@@ -131,7 +131,7 @@ def test_up_runs_until_sigint_then_stops_every_node_with_the_bag_closed(tmp_path
         pub = user.create_publisher(JointTrajectory, "reference", 10)
         bad = JointTrajectory(joint_names=["motor", "elbow"], points=[JointTrajectoryPoint(positions=[0.1, 0.1])])
         deadline = time.monotonic() + 20.0
-        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+        while pub.get_subscription_count() < 2 and time.monotonic() < deadline:  # the recorder and the controller
             time.sleep(0.05)
         pub.publish(bad)
         time.sleep(2.0)  # two seconds of realtime at 1 kHz

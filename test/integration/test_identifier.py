@@ -17,6 +17,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from dvsa_ident.experiment import METHODS
 from dvsa_ident.identifier_node import IdentifierNode
 from dvsa_common import names, qos
 from dvsa_sim.clutch_manager_node import ClutchManagerNode
@@ -67,7 +68,7 @@ def test_identifier_recovers_the_configured_parameters_over_ros(graph, tmp_path)
     assert graph.spin_until(lambda: ident.runs and ident.runs[-1].done, WALL), "run did not finish"
     run = ident.runs[-1]
     assert run.error is None, run.error
-    assert len(run.outcomes) == 2 * 8 * 2  # sides x bits 0..7 x two estimators
+    assert len(run.outcomes) == 2 * 8 * len(METHODS)  # sides x bits 0..7 x the estimators
 
     for o in run.outcomes:
         if o.bits == 0:
@@ -89,7 +90,7 @@ def test_identifier_recovers_the_configured_parameters_over_ros(graph, tmp_path)
     refused = [r for r in results if r.bits == 0]
     assert refused and all(not r.success and "no spring" in r.message for r in refused)
     assert all(r.success and abs(r.inertia_error) < TOLERANCE for r in results if r.bits)
-    assert {r.method for r in results} == {"log_decrement", "sine_fit"}
+    assert {r.method for r in results} == set(METHODS)
     assert not plant.actuator.motor_clamped and not plant.actuator.load_clamped  # released at the end
 
     # the written file loads through rcl exactly as the controllers load it: after config/dvsa.yaml
@@ -171,7 +172,7 @@ def test_a_failing_clamp_and_a_bad_initial_condition_are_named_and_the_run_goes_
                        output=str(tmp_path / "x.yaml"), service_timeout=2.0, plant_timeout=5.0)
     assert graph.spin_until(lambda: ident.runs and ident.runs[-1].done, 30.0)
     run = ident.runs[-1]
-    first, second = run.outcomes[0], run.outcomes[2]
+    first, second = run.outcomes[0], run.outcomes[len(METHODS)]
     assert not first.success and "0.35 rad is at or above the 0.3 rad" in first.message
     assert not second.success
     assert "clamp load failed" in second.message and "/dvsa/plant/clamp" in second.message
@@ -189,7 +190,8 @@ def test_a_ringdown_shorter_than_three_cycles_is_refused_with_the_count(graph, t
     assert graph.spin_until(lambda: ident.runs and ident.runs[-1].done, WALL)
     for o in ident.runs[-1].outcomes:
         assert not o.success
-        assert "usable complete cycle(s)" in o.message and "need at least 3" in o.message
+        # the log decrement and the sine fit need 3 cycles (min_cycles), the Coulomb fit 2 half-cycle pairs
+        assert "usable complete cycle(s)" in o.message and ("need at least 3" in o.message or o.method == "coulomb_fit")
         assert "experiment 1 (motor side, bits 001, IC 0.1 rad)" in o.message
 
 
@@ -205,7 +207,7 @@ def test_a_realtime_plant_is_identified_the_same_way(graph, tmp_path):
     assert graph.spin_until(lambda: ident.runs and ident.runs[-1].done, 30.0)
     run = ident.runs[-1]
     assert run.error is None, run.error
-    assert len(run.outcomes) == 4
+    assert len(run.outcomes) == 2 * len(METHODS)
     for o in run.outcomes:
         assert o.success, o.message
         assert abs(o.inertia_error) < TOLERANCE and abs(o.damping_error) < TOLERANCE, o.message

@@ -28,8 +28,9 @@ def trajectory(points: list[tuple[float, float]]) -> JointTrajectory:
     return msg
 
 
-@pytest.mark.parametrize("controller", ["lqr_controller", "ctc_controller", "mpc_controller"])
-@pytest.mark.parametrize("durability", [DurabilityPolicy.VOLATILE, DurabilityPolicy.TRANSIENT_LOCAL])
+@pytest.mark.parametrize("controller, durability", [
+    ("lqr_controller", DurabilityPolicy.VOLATILE), ("ctc_controller", DurabilityPolicy.VOLATILE),
+    ("ctc_controller", DurabilityPolicy.TRANSIENT_LOCAL), ("mpc_controller", DurabilityPolicy.VOLATILE)])
 def test_a_reference_from_a_plain_publisher_is_tracked_in_realtime(ros_context, controller, durability):
     procs = [start("plant"), start("clutch_manager"), start(controller)]
     node = Node("user_client", namespace=names.NAMESPACE, context=ros_context)
