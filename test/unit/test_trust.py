@@ -51,3 +51,20 @@ def test_counts_from_series_take_the_running_counters_over_the_span():
     # Messages lost between stamps: the step index still counts the plant's steps.
     assert counts_from_series(tripped[::2], late[::2], skipped[::2], np.arange(0, 100, 2)).steps == 99
     assert counts_from_series(np.zeros(0, bool), [], []) == Counts(0, 0, 0, 0)
+
+
+def test_the_live_watch_says_once_when_the_run_stops_being_trustworthy():
+    from types import SimpleNamespace
+
+    from dvsa_bringup.runner import TrustWatch
+
+    said: list[str] = []
+    status = {"step": "1000", "watchdog_steps": "5", "late_steps": "0", "skipped_steps": "0"}
+    sup = SimpleNamespace(diagnostics={"/dvsa/plant": status})
+    watch = TrustWatch(sup, said.append)
+    watch()
+    assert said == []  # 0.5 % of the steps at zero torque: still trustworthy
+    status["step"], status["watchdog_steps"] = "2000", "60"  # 3 %
+    watch()
+    watch()
+    assert len(said) == 1 and "no longer trustworthy" in said[0] and "watchdog" in said[0]

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,9 +14,35 @@ from dvsa_common.config import default_parameter_file
 
 from dvsa_control import registry
 
+from . import trust
+
 from .graph import Graph, NodeStartError, dds_environment, executable
 from .scenarios import Scenario
 from .supervisor import Supervisor, wall_bound
+
+class TrustWatch:
+    """Says once, live, when a run stops being trustworthy (the verdict ``dvsa analyze`` gives afterwards).
+
+    Reads the plant's ``/diagnostics`` counts (steps, watchdog steps, late and skipped steps).
+    """
+
+    def __init__(self, sup: Supervisor, say: Callable[[str], None]) -> None:
+        self.sup, self.say, self.warned = sup, say, False
+
+    def __call__(self) -> bool:
+        if self.warned:
+            return False
+        plant = self.sup.diagnostics.get(f"{names.NAMESPACE}/{names.PLANT}")
+        if not plant or "watchdog_steps" not in plant:
+            return False
+        got = {k: int(float(plant[k])) for k in ("step", "watchdog_steps", "late_steps", "skipped_steps")}
+        v = trust.verdict(trust.Counts(got["step"] + got["skipped_steps"], min(got["watchdog_steps"], got["step"]),
+                                       got["late_steps"], got["skipped_steps"]))
+        if not v.trustworthy:
+            self.warned = True
+            self.say(f"WARNING: this run is no longer trustworthy: {v.summary()}")
+        return False
+
 
 def controller_nodes() -> tuple[str, ...]:
     """The node names of every registered controller (``<kind>_controller``)."""
@@ -138,8 +165,10 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
             start = sup.sim_time + 1.0
             sup.prepare(scenario, start)
         end = start + scenario.duration
+        watch = TrustWatch(sup, lambda line: print(line, file=sys.stderr, flush=True))
 
         def done() -> bool:
+            watch()
             if stop_flag is not None and stop_flag.is_set():
                 raise Stop()
             if progress is not None:
@@ -208,7 +237,8 @@ def run_up(controller: str, mode: str, run_dir: Path, params_files: Sequence[Pat
             say(f"graph up ({mode}, {controller}); ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID') or 0}, "
                 f"discovery {dds_environment(network)['ROS_AUTOMATIC_DISCOVERY_RANGE']}; recording to {where}; logs in {run_dir / 'logs'}{elsewhere}. "
                 "Ctrl-C stops.")
-            sup.wait(flag.is_set, float("inf"), "Ctrl-C")
+            watch = TrustWatch(sup, say)
+            sup.wait(lambda: watch() or flag.is_set(), float("inf"), "Ctrl-C")
             say("stopping: " + ", ".join(n for stage in STOP_ORDER for n in stage if n in graph.nodes))
             codes = graph.stop(STOP_ORDER)
             closed = "" if "recorder" in external else f"; bag closed: {bag}"

@@ -117,6 +117,7 @@ class Plant:
         self.command: np.ndarray | None = None
         self.command_ns = 0
         self.stale = 0  # lockstep commands that answered another state than the waiting one
+        self.watchdog_steps = 0  # steps run with zero torque because the newest command was too old
         self.end_ns = 0  # lockstep: hold at the first stamp >= this (0: never), so a run ends on a stamp
 
     @property
@@ -171,6 +172,7 @@ class Plant:
     def step(self) -> list[Event]:
         """One step with the held command (zero if none or stale), then the new stamp's clutch bits."""
         torque, event = self.watchdog.torque(self.command, self.command_ns, self.stamp_ns)
+        self.watchdog_steps += self.watchdog.tripped
         self.actuator.step(np.zeros(2) if torque is None else torque)
         self.stamp_ns += self.dt_ns
         events = self._apply_plan()
@@ -211,7 +213,7 @@ class Plant:
             "sim_time": self.stamp_ns * 1e-9, "bits": self.actuator.bits, "states_published": lat.published,
             "commands_answering": lat.commands, "commands_stale": self.stale, "commands_rejected": rejected,
             "late_steps": late, "skipped_steps": skipped, "behind_steps": behind,
-            "watchdog_tripped": self.tripped, "command_publishers": publishers,
+            "watchdog_tripped": self.tripped, "watchdog_steps": self.watchdog_steps, "command_publishers": publishers,
             "latency_p50_ms": lat.total.percentile(50) * 1e3, "latency_p99_ms": lat.total.percentile(99) * 1e3,
             "latency_max_ms": lat.total.maximum * 1e3,
             # the same over the last period only (steady-state figures without start-up transients)
