@@ -45,7 +45,3 @@ class DeadlineScheduler:
             self.late_steps += behind - 1
         self.steps += behind
         return behind
-
-    def stamp(self, step: int) -> float:
-        """Graph time of ``step`` (0-based, counting run steps and skipped ones)."""
-        return self.t0 + step * self.dt
