@@ -159,6 +159,8 @@ def summarize(bag: Path, seconds: float, first: dict[str, ProcSample], last: dic
         "controller": {
             "states_in_span": int(answered.size), "answered": int(answered.sum()),
             "answered_fraction": float(answered.mean()) if answered.size else float("nan"),
+            # Newest-first: a command never answers an older state than one already answered.
+            "answers_in_stamp_order": bool(np.all(np.diff(cmd.stamp_ns[np.argsort(cmd.log_ns, kind="stable")]) >= 0)),
             "commands_recorded": len(cmd), "commands_at_plant": commands_at_plant,
             "lost_controller_to_plant": float(len(cmd) - commands_at_plant),
         },

@@ -10,7 +10,9 @@ def test_thirty_seconds_with_a_switch_every_second_loses_nothing(tmp_path):
     assert js["lost_plant_to_recorder"] == 0 and js["duplicates"] == 0
     assert js["recorded"] == js["published_expected"] > 30_000
     assert c["lost_controller_to_plant"] == 0, c
-    assert c["answered"] == c["states_in_span"], "every state the plant published got a command"
+    # The controller answers the newest state: states it passed over in a stall are counted, not answered
+    # late (issue 14); what it answers, it answers in stamp order (the fraction is a benchmark figure).
+    assert c["answers_in_stamp_order"] and 0 < c["answered"] <= c["states_in_span"], c
     assert r["switches"]["requested"] >= 29 and r["switches"]["observed"] == r["switches"]["requested"]
     assert not r["bag_truncated"]
     assert set(r["processes"]) == {"plant", "clutch_manager", "lqr_controller", "recorder"}
