@@ -23,15 +23,6 @@ from dvsa_sim.errors import InvalidSignalError
 from .errors import MetricsError
 
 
-def _as_2d(x: Any, what: str) -> np.ndarray:
-    arr = np.asarray(x, dtype=float)
-    if arr.ndim == 1:
-        arr = arr[:, None]
-    if arr.ndim != 2:
-        raise MetricsError(f"{what} must be 1-D or (n, k), got shape {arr.shape}")
-    return arr
-
-
 @contextmanager
 def _metrics_error() -> Iterator[None]:
     """dvsa_sim.power's InvalidSignalError as this module's MetricsError (same message)."""
@@ -39,6 +30,11 @@ def _metrics_error() -> Iterator[None]:
         yield
     except InvalidSignalError as exc:
         raise MetricsError(str(exc)) from None
+
+
+def _as_2d(x: Any, what: str) -> np.ndarray:
+    with _metrics_error():
+        return _power.as_2d(x, what)
 
 
 def _check_time(t: Any, n: int, what: str) -> np.ndarray:

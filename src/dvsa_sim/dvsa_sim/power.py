@@ -21,7 +21,8 @@ import numpy as np
 from .errors import InvalidSignalError
 
 
-def _as_2d(x: Any, what: str) -> np.ndarray:
+def as_2d(x: Any, what: str) -> np.ndarray:
+    """``x`` as an (n, k) float array (a 1-D signal is one column), or InvalidSignalError."""
     arr = np.asarray(x, dtype=float)
     if arr.ndim == 1:
         arr = arr[:, None]
@@ -42,7 +43,7 @@ def power(torque: Any, velocity: Any) -> np.ndarray:
     ------
     InvalidSignalError : the shapes differ or are not 1-D/2-D.
     """
-    T, w = _as_2d(torque, "torque"), _as_2d(velocity, "velocity")
+    T, w = as_2d(torque, "torque"), as_2d(velocity, "velocity")
     if T.shape != w.shape:
         raise InvalidSignalError(f"torque {T.shape} and velocity {w.shape} must have the same shape")
     return np.abs(T * w)
@@ -83,7 +84,7 @@ def mean_power(t: Any, torque: Any, velocity: Any, window: float | None = None) 
 
 def signed_work(t: Any, torque: Any, velocity: Any) -> np.ndarray:
     """Signed work per axis ``W_i = integral of T_i omega_i dt`` [J] (trapezoid, as :func:`energy`)."""
-    T, w = _as_2d(torque, "torque"), _as_2d(velocity, "velocity")
+    T, w = as_2d(torque, "torque"), as_2d(velocity, "velocity")
     if T.shape != w.shape:
         raise InvalidSignalError(f"torque {T.shape} and velocity {w.shape} must have the same shape")
     tt = np.asarray(t, dtype=float).reshape(-1)
