@@ -1,9 +1,9 @@
-"""Realtime, full graph: plant, clutch_manager, LQR controller and recorder as 4 processes, 60 s.
+"""Realtime, full graph: plant, clutch_manager, a controller (LQR by default) and recorder as 4 processes, 60 s.
 
 Prints each figure with its target and writes JSON. A bare deadline loop runs beside the graph
 (same run, same host load) so the jitter figures can be read against the host's own floor.
 
-    .venv/bin/python bench/bench_graph.py [--seconds 60] [--switch-period 0] [--json FILE]
+    .venv/bin/python bench/bench_graph.py [--seconds 60] [--controller lqr] [--switch-period 0] [--json FILE]
 """
 from __future__ import annotations
 
@@ -52,6 +52,7 @@ def rows_of(r: dict, bare: dict[str, float] | None) -> list[tuple[str, str, str]
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--seconds", type=float, default=60.0)
+    p.add_argument("--controller", default="lqr", help="a registered controller (lqr, ctc, mpc, a plugin)")
     p.add_argument("--switch-period", type=float, default=0.0, help="switch the stiffness this often [s] (0: never)")
     p.add_argument("--params-file", type=Path, action="append", default=[], help="extra ROS parameter file(s)")
     p.add_argument("--json", type=Path, default=None)
@@ -65,7 +66,7 @@ def main() -> None:
                 bare_proc = start_bare_loop(a.seconds)
             return False
 
-        r = run_realtime_graph(Path(tmp), a.seconds, switch_period=a.switch_period, during=during, say=print,
+        r = run_realtime_graph(Path(tmp), a.seconds, controller=a.controller, switch_period=a.switch_period, during=during, say=print,
                                params_files=[f.resolve() for f in a.params_file])
         bare = bare_loop_gaps(bare_proc, 60)
     r["bare_loop_gap_ms"] = bare
