@@ -21,7 +21,10 @@ setup(
         "console_scripts": [
             "dvsa = dvsa_bringup.cli:main",
             "recorder = dvsa_bringup.recorder_node:main",
+            "dvsa_container = dvsa_bringup.container:main",
         ],
+        # The same nodes for dvsa_container (composition), as rclcpp_components registers them.
+        "dvsa.components": ["recorder = dvsa_bringup.recorder_node:RecorderNode"],
         # The test kit (dvsa_bringup/testing.py): named as its module, so that a conftest's
         # `pytest_plugins = ["dvsa_bringup.testing"]` and this entry point never register it twice.
         "pytest11": ["dvsa_bringup.testing = dvsa_bringup.testing"],

@@ -24,6 +24,8 @@ setup(
             "ctc_controller = dvsa_control.controller_node:ctc_main",
             "mpc_controller = dvsa_control.controller_node:mpc_main",
         ],
+        # The same nodes for dvsa_container (composition), as rclcpp_components registers them.
+        "dvsa.components": ["controller = dvsa_control.controller_node:ControllerNode"],
         # The built-in controllers register like any plugin (dvsa_control.registry).
         "dvsa.controllers": [
             "lqr = dvsa_control.lqr:LqrServo",

@@ -21,5 +21,7 @@ setup(
         "console_scripts": [
             "identifier = dvsa_ident.identifier_node:main",
         ],
+        # The same nodes for dvsa_container (composition), as rclcpp_components registers them.
+        "dvsa.components": ["identifier = dvsa_ident.identifier_node:IdentifierNode"],
     },
 )

@@ -22,5 +22,7 @@ setup(
             "plant = dvsa_sim.plant_node:main",
             "clutch_manager = dvsa_sim.clutch_manager_node:main",
         ],
+        # The same nodes for dvsa_container (composition), as rclcpp_components registers them.
+        "dvsa.components": ["plant = dvsa_sim.plant_node:PlantNode", "clutch_manager = dvsa_sim.clutch_manager_node:ClutchManagerNode"],
     },
 )

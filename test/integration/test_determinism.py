@@ -1,8 +1,9 @@
 """Lockstep is deterministic: one scenario run three times records the same bits, equal to simulate().
 
-Each run is a fresh graph (plant, clutch manager, recorder, controller processes), so discovery
-order, which copy of the waiting t = 0 state the controller answers first, and when the reference
-and the clutch plan arrive all differ between runs; none of it may show in the bag.
+Each run is a fresh graph (plant, clutch manager, recorder, controller processes; the last run with
+them all composed in one container process, ``--compose``), so discovery order, which copy of the
+waiting t = 0 state the controller answers first, and when the reference and the clutch plan arrive
+all differ between runs; none of it may show in the bag.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from conftest import spin_until
 
 from dvsa_bringup import scenarios
 from dvsa_bringup.bag import JointSeries, read_run
-from dvsa_bringup.runner import run_scenario
+from dvsa_bringup.runner import composed_nodes, run_scenario
 from dvsa_control.registry import make_controller
 from dvsa_control.simulate import simulate
 from dvsa_control.trajectory import CubicTrajectory
@@ -171,7 +172,8 @@ def test_lockstep_runs_are_bit_identical_and_equal_simulate(tmp_path: Path) -> N
     n = int(round(sc.duration / DT))
     recorded = []
     for i in range(RUNS):
-        run = read_run(run_scenario(sc, tmp_path / f"run{i}").bag)
+        compose = composed_nodes("all" if i == RUNS - 1 else None)  # the last: one process, one executor
+        run = read_run(run_scenario(sc, tmp_path / f"run{i}", compose=compose).bag)
         assert not run.truncated, run.truncation_reasons
         js_stamps, js = one_per_stamp(run.joint_states)
         cmd_stamps, cmd = one_per_stamp(run.torque_command)

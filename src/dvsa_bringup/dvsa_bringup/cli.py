@@ -43,6 +43,7 @@ def parser() -> argparse.ArgumentParser:
                     help="extra ROS parameter file(s), e.g. the identifier's output")
     add_profile_option(up)
     add_graph_options(up)
+    add_compose_option(up)
     sc = sub.add_parser("scenario", help="run one scenario of config/scenarios.yaml, record it, analyze it")
     sc.add_argument("name")
     sc.add_argument("--scenarios", type=Path, default=None, help="scenario file (default: config/scenarios.yaml)")
@@ -52,12 +53,14 @@ def parser() -> argparse.ArgumentParser:
                     help="run it with this registered controller instead of its own (the scenario's own "
                          f"controller parameters are dropped): {', '.join(registry.names())}")
     add_graph_options(sc)
+    add_compose_option(sc)
     pa = sub.add_parser("paper", help="the main job: identification, the control scenarios, figures, report.md")
     pa.add_argument("--scenarios", type=Path, default=None)
     pa.add_argument("--only", nargs="*", default=None, help="run only these scenarios of the paper list")
     pa.add_argument("--record-duration", type=float, default=None, help="ringdown length per experiment [s]")
     pa.add_argument("--bits", type=int, nargs="*", default=None, help="bits levels to identify (default 1..7)")
     add_profile_option(pa, " (the report then shows the ideal run beside it)")
+    add_compose_option(pa)
     an = sub.add_parser("analyze", help="metrics and figures of a bag recorded by the graph")
     an.add_argument("bag", type=Path)
     an.add_argument("--out", type=Path, default=None, help="where to write metrics.json and figures")
@@ -85,6 +88,23 @@ def profile_file(name: str | None) -> list[Path]:
     if not path.is_file():
         raise UsageError(f"unknown profile {name!r}; valid: {', '.join(profiles()) or 'none in ' + str(path.parent)}")
     return [path.resolve()]
+
+
+def add_compose_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--compose", nargs="?", const="all", choices=("all", "nodes"), default=None,
+                   help="run the nodes in one process on one executor, as a component container would: "
+                        "plant, clutch_manager, the controller, the identifier and the recorder ('all', the "
+                        "default), or all but the recorder ('nodes': realtime only; a separate recorder cannot "
+                        "keep up with a composed lockstep run). Without it: one process per node")
+
+
+def check_compose(compose: str | None, mode: str) -> tuple[str, ...]:
+    """The nodes to compose; ``nodes`` (recorder apart) is refused for lockstep, which would lose messages."""
+    if compose == "nodes" and mode == "lockstep":
+        raise UsageError("--compose nodes is for realtime runs: in lockstep the composed nodes step faster than a "
+                         "recorder in its own process can take the messages, and the bag would miss steps; "
+                         "use --compose (the recorder composed too)")
+    return runner.composed_nodes(compose)
 
 
 def add_graph_options(p: argparse.ArgumentParser) -> None:
@@ -134,7 +154,8 @@ def dispatch(args: argparse.Namespace) -> int:
         external = check_external(args.external, args.controller, "up")
         files = [*profile_file(args.profile), *(check_file(f) for f in args.params_file)]
         run_dir = new_run_dir(args.runs, f"up-{args.controller}")
-        return runner.run_up(args.controller, args.mode, run_dir, files, args.network, print, external)
+        return runner.run_up(args.controller, args.mode, run_dir, files, args.network, print, external,
+                             check_compose(args.compose, args.mode))
     if args.command == "scenario":
         scenario = scenarios.get(args.name, args.scenarios)
         if args.controller is not None:
@@ -150,7 +171,7 @@ def dispatch(args: argparse.Namespace) -> int:
         restore = runner.on_signals(flag)
         try:
             result = runner.run_scenario(scenario, run_dir, files, stop_flag=flag, network=args.network,
-                                         external=external)
+                                         external=external, compose=check_compose(args.compose, scenario.mode))
         except runner.Stop:
             print(f"stopped by signal; partial bag in {run_dir / 'bag'}", file=sys.stderr)
             return 130
@@ -161,7 +182,8 @@ def dispatch(args: argparse.Namespace) -> int:
         print(f"{trust_line(summary)}\nbag: {result.bag}\nmetrics and figures: {run_dir}")
         return 0
     if args.command == "paper":
-        profile_file(args.profile)  # refuse an unknown one before anything starts
+        profile_file(args.profile)  # refuse an unknown one (or a lossy composition) before anything starts
+        check_compose(args.compose, "lockstep")
         return run_paper(args)
     if args.command == "study":
         return run_study(args)

@@ -2,9 +2,12 @@
 
 Each node is the console script ``ros2 run`` would start, with ``--ros-args``; its output goes to
 ``<run>/logs/<node>.log``, and its warnings also to the console (:mod:`dvsa_bringup.logs`). A node that dies is reported with its exit code and the end of its log.
+With ``compose``, the named nodes are loaded into one ``dvsa_container`` process instead (same
+arguments, one executor; :mod:`dvsa_bringup.container`), whose log is ``<run>/logs/container.log``.
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -12,7 +15,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Collection, Iterable, Sequence
 
 from .logs import LogForwarder
 
@@ -97,12 +100,12 @@ class NodeProcess:
     interrupted: bool = False
     _log: Any = field(default=None, repr=False)
 
-    def start(self, env: dict[str, str]) -> None:
+    def start(self, env: dict[str, str], stdin: Any = subprocess.DEVNULL) -> None:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "ab")
         # Own session: a Ctrl-C in the terminal reaches the orchestrator only; it stops nodes in order.
         self.proc = subprocess.Popen(self.command, stdout=self._log, stderr=subprocess.STDOUT, env=env,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
+                                     stdin=stdin, start_new_session=True)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -146,30 +149,128 @@ class NodeProcess:
         return self.proc.returncode
 
 
-class Graph:
-    """The processes of one run; a context manager that always stops what it started."""
+@dataclass
+class ComposedNode:
+    """A node loaded into the graph's container: the NodeProcess interface over the shared process.
 
-    def __init__(self, log_dir: Path, network: bool = False, forward_warnings: bool = True) -> None:
+    Stopping it unloads it (closed, flushed, destroyed in the container); stopping the last one
+    ends the container.
+    """
+
+    name: str
+    container: "Container"
+    expected_exit: bool = False
+    unloaded: bool = False
+
+    @property
+    def proc(self) -> subprocess.Popen | None:
+        return self.container.process.proc
+
+    @property
+    def log_path(self) -> Path:
+        return self.container.process.log_path
+
+    def alive(self) -> bool:
+        return not self.unloaded and self.container.process.alive()
+
+    def tail(self, lines: int = 15) -> str:
+        return self.container.process.tail(lines)
+
+    def interrupt(self) -> None:
+        self.container.unload(self)
+
+    def stop(self, timeout: float = 15.0) -> int | None:
+        self.container.unload(self)
+        return self.container.stop_if_empty(timeout)
+
+
+@dataclass
+class Container:
+    """The ``dvsa_container`` process of a composed graph, driven through its stdin (one JSON line per request)."""
+
+    process: NodeProcess
+    members: dict[str, ComposedNode] = field(default_factory=dict)
+
+    def load(self, name: str, component: str, args: Sequence[str]) -> ComposedNode:
+        from .container import LoadRequest
+
+        self._send(LoadRequest(name, component, tuple(args)).line())
+        member = self.members[name] = ComposedNode(name, self)
+        return member
+
+    def unload(self, member: ComposedNode) -> None:
+        if not member.unloaded:
+            member.unloaded = True
+            self._send(json.dumps({"unload": member.name}))
+
+    def stop_if_empty(self, timeout: float) -> int | None:
+        """With every member unloaded: end of input, the container exits (else SIGINT, SIGTERM, SIGKILL)."""
+        if any(not m.unloaded for m in self.members.values()):
+            return 0 if self.process.alive() else self.process.proc.returncode
+        stdin = self.process.proc.stdin
+        if stdin is not None and not stdin.closed:
+            try:
+                stdin.close()
+            except OSError:
+                pass
+            try:
+                self.process.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                pass
+        return self.process.stop(timeout)
+
+    def _send(self, line: str) -> None:
+        stdin = self.process.proc.stdin
+        try:
+            stdin.write((line + "\n").encode())
+            stdin.flush()
+        except (BrokenPipeError, ValueError, OSError):
+            pass  # the container is gone: Graph.check reports it with its log
+
+
+class Graph:
+    """The processes of one run; a context manager that always stops what it started.
+
+    ``compose``: names of the nodes to load into one container process (composition) instead of
+    starting each as its own process.
+    """
+
+    def __init__(self, log_dir: Path, network: bool = False, forward_warnings: bool = True,
+                 compose: Collection[str] = ()) -> None:
         self.log_dir = log_dir
         self.forwarder = LogForwarder() if forward_warnings else None
         self.network = network
         self.dds_env = dds_environment(network)
         self.env = child_environment(network)
-        self.nodes: dict[str, NodeProcess] = {}
+        self.compose = frozenset(compose)
+        self.container: Container | None = None
+        self.nodes: dict[str, NodeProcess | ComposedNode] = {}
 
     def start(self, name: str, exe: str, params: dict[str, Any] | None = None,
-              params_files: Sequence[Path] = (), ros_args: Sequence[str] = ()) -> NodeProcess:
-        cmd = [executable(exe), "--ros-args", *ros_args]
+              params_files: Sequence[Path] = (), ros_args: Sequence[str] = ()) -> NodeProcess | ComposedNode:
+        args = ["--ros-args", *ros_args]
         for f in params_files:
-            cmd += ["--params-file", str(f)]
+            args += ["--params-file", str(f)]
         for key, value in (params or {}).items():
-            cmd += ["-p", f"{key}:={ros_value(value)}"]
-        node = NodeProcess(name, cmd, self.log_dir / f"{name}.log")
-        node.start(self.env)
+            args += ["-p", f"{key}:={ros_value(value)}"]
+        if name in self.compose:
+            node: NodeProcess | ComposedNode = self._container().load(name, exe, args)
+        else:
+            node = NodeProcess(name, [executable(exe), *args], self.log_dir / f"{name}.log")
+            node.start(self.env)
+            if self.forwarder is not None:
+                self.forwarder.follow(name, node.log_path)
         self.nodes[name] = node
-        if self.forwarder is not None:
-            self.forwarder.follow(name, node.log_path)
         return node
+
+    def _container(self) -> Container:
+        if self.container is None or not self.container.process.alive():
+            process = NodeProcess("container", [executable("dvsa_container")], self.log_dir / "container.log")
+            process.start(self.env, stdin=subprocess.PIPE)
+            if self.forwarder is not None:
+                self.forwarder.follow("container", process.log_path)
+            self.container = Container(process)
+        return self.container
 
     def check(self) -> None:
         """Raise NodeDied for the first node that ended unexpectedly."""

@@ -43,6 +43,7 @@ def run_paper(args: argparse.Namespace) -> int:
     # --only may name derived scenarios too (paper-<kind>-bits7 for any registered kind: scenarios.lookup).
     table = {**table, **{n: scenarios.lookup(table, n) for n in names}}
     profile = getattr(args, "profile", None)
+    compose = runner.composed_nodes(getattr(args, "compose", None))
     run_dir = new_run_dir(args.runs, "paper" if profile is None else f"paper-{profile}")
     console.print(f"[bold]dvsa paper[/] -> {run_dir}" + (f" (ideal, then profile {profile})" if profile else ""))
     # 2 s of ringdown still gives 11-63 cycles per configuration (bits 1 load side is the fewest).
@@ -79,11 +80,11 @@ def run_paper(args: argparse.Namespace) -> int:
             _, one.results = runner.run_identification(folder / "identification", one.identified,
                                                        {**ident_params, "method": method},
                                                        stage(f"{label}/identification"), expected,
-                                                       params_files=files)
+                                                       params_files=files, compose=compose)
             done += weights[f"{label}/identification"]
             for name in names:
                 result = runner.run_scenario(table[name], folder / name, [*files, one.identified],
-                                             progress=stage(f"{label}/{name}"))
+                                             progress=stage(f"{label}/{name}"), compose=compose)
                 one.summaries[name] = analyze(result.bag, folder / name)
                 done += weights[f"{label}/{name}"]
                 progress.update(overall, completed=done)

@@ -49,10 +49,24 @@ def controller_nodes() -> tuple[str, ...]:
     return tuple(registry.node_name(k) for k in registry.names())
 
 
+def composed_nodes(option: str | None) -> tuple[str, ...]:
+    """The nodes ``--compose [nodes|all]`` loads into one container (none for None): plant, clutch
+    manager, identifier and every registered controller; with ``all`` the recorder too (by default
+    it keeps its own process: docs/realtime.md has the measured choice)."""
+    if option is None:
+        return ()
+    if option not in ("nodes", "all"):
+        raise ValueError(f"compose must be 'nodes' or 'all', got {option!r}")
+    return ("plant", "clutch_manager", "identifier", *controller_nodes(), *(("recorder",) if option == "all" else ()))
+
+
 def start_controller(graph: Graph, kind: str, params: dict[str, Any], params_files: Sequence[Path]) -> str:
-    """Start the controller of ``kind``: its own executable if it has one, else the generic ``controller``."""
+    """Start the controller of ``kind``: its own executable if it has one, else the generic ``controller``
+    (always so when composed: the container builds every controller from the one component)."""
     node = registry.node_name(kind)
     try:
+        if node in graph.compose:
+            raise NodeStartError("composed")
         executable(node)
     except NodeStartError:  # a plugin: the generic node, named as the built-ins are
         graph.start(node, "controller", {"kind": kind, **params}, params_files, ("-r", f"__node:={node}"))
@@ -132,18 +146,19 @@ def check_external(sup: Supervisor, nodes: Sequence[str], mode: str) -> None:
 def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path] = (),
                  stop_flag: threading.Event | None = None, progress: Callable[[float], None] | None = None,
                  network: bool = False, external: Collection[str] = (),
-                 during: Callable[[Graph, float], None] | None = None) -> RunResult:
+                 during: Callable[[Graph, float], None] | None = None, compose: Collection[str] = ()) -> RunResult:
     """Run ``scenario`` to its end, recording ``run_dir/bag``; every process is stopped on return.
 
     ``external``: nodes running elsewhere (not the recorder: the bag must be here to analyze).
     ``during(graph, t)``: called every wait slice with the graph time ``t`` [s] from the scenario's
-    start (tests and benchmarks inject faults with it).
+    start (tests and benchmarks inject faults with it). ``compose``: nodes to run in one container
+    process (``composed_nodes()``).
     """
     if "recorder" in external:
         raise ValueError("run_scenario records its own bag: the recorder cannot be external")
     bag = run_dir / "bag"
     ctrl = registry.node_name(scenario.controller)
-    with Graph(run_dir / "logs", network) as graph, Supervisor(graph, external) as sup:
+    with Graph(run_dir / "logs", network, compose=compose) as graph, Supervisor(graph, external) as sup:
         start_base(graph, sup, scenario.mode, scenario.bits, bag, params_files, external=external)
         files = [default_parameter_file(), *params_files]
         realtime = scenario.mode != "lockstep"
@@ -187,12 +202,12 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
 def run_identification(run_dir: Path, output: Path, params: dict[str, Any] | None = None,
                        progress: Callable[[float], None] | None = None, expected: int = 14,
                        stop_flag: threading.Event | None = None,
-                       params_files: Sequence[Path] = ()) -> tuple[RunResult, list[Any]]:
+                       params_files: Sequence[Path] = (), compose: Collection[str] = ()) -> tuple[RunResult, list[Any]]:
     """Plant (lockstep), clutch manager, recorder and the identifier until it wrote ``output``.
 
     ``params_files`` (e.g. a profile) load after config/dvsa.yaml for every node."""
     bag = run_dir / "bag"
-    with Graph(run_dir / "logs") as graph, Supervisor(graph) as sup:
+    with Graph(run_dir / "logs", compose=compose) as graph, Supervisor(graph) as sup:
         start_base(graph, sup, "lockstep", 0, bag, params_files)
         graph.start("identifier", "identifier", {"output": str(output), **sim_params("lockstep"), **(params or {})},
                     [default_parameter_file(), *params_files])
@@ -212,14 +227,14 @@ def run_identification(run_dir: Path, output: Path, params: dict[str, Any] | Non
 
 
 def run_up(controller: str, mode: str, run_dir: Path, params_files: Sequence[Path], network: bool,
-           say: Callable[[str], None], external: Collection[str] = ()) -> int:
+           say: Callable[[str], None], external: Collection[str] = (), compose: Collection[str] = ()) -> int:
     """``dvsa up``: the graph until Ctrl-C or SIGTERM; a node that dies (or an external one that leaves)
     stops the rest."""
     flag = threading.Event()
     restore = on_signals(flag)
     bag = run_dir / "bag"
     try:
-        with Graph(run_dir / "logs", network) as graph, Supervisor(graph, external) as sup:
+        with Graph(run_dir / "logs", network, compose=compose) as graph, Supervisor(graph, external) as sup:
             start_base(graph, sup, mode, 0, bag, params_files, external=external)
             ctrl = registry.node_name(controller)
             if ctrl not in external:

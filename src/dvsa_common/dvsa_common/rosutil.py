@@ -161,17 +161,43 @@ def flush_publishers(node: Node, timeout: float = 3.0) -> list[str]:
     return late
 
 
+def stop_on_signals() -> tuple[threading.Event, Callable[[], None]]:
+    """An event set by SIGINT/SIGTERM, and the function restoring the previous handlers.
+
+    rclpy's own signal handlers shut the context down at once, before a node could close its
+    outputs or flush its publishers; with this, the spin loop ends and the nodes close first.
+    """
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore() -> None:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+    return stop, restore
+
+
+def close_node(node: Node) -> None:
+    """Close ``node``'s outputs (its ``close()``, if any), flush its publishers (bounded), destroy it."""
+    close = getattr(node, "close", None)
+    if callable(close):
+        close()
+    late = flush_publishers(node)
+    if late:
+        node.get_logger().warning(f"subscribers of {', '.join(late)} did not acknowledge everything "
+                                  "within 3 s: they may miss the last messages")
+    node.destroy_node()
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """Entry point body for a console script: init, build the node, spin until SIGINT/SIGTERM.
 
-    rclpy's own signal handlers shut the context down at once, before the node could close its
-    outputs or flush its publishers; here SIGINT and SIGTERM end the spin and the node then
-    closes, flushes (bounded) and is destroyed before rclpy shuts down.
+    On SIGINT or SIGTERM the spin ends and the node closes, flushes (bounded) and is destroyed
+    before rclpy shuts down (``stop_on_signals``).
     """
     keep_dds_local()
     rclpy.init(args=list(args) if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()  # set by SIGINT/SIGTERM; the spin loop sees it within 0.1 s
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop, restore = stop_on_signals()
     node = None
     code = 0
     try:
@@ -186,17 +212,9 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         print(f"[FATAL] {exc}", file=sys.stderr)
         code = 1
     finally:
-        close = getattr(node, "close", None)
-        if callable(close):
-            close()
         if node is not None:
-            late = flush_publishers(node)
-            if late:
-                node.get_logger().warning(f"subscribers of {', '.join(late)} did not acknowledge everything "
-                                          "within 3 s: they may miss the last messages")
-            node.destroy_node()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+            close_node(node)
+        restore()
         if rclpy.ok():
             rclpy.shutdown()
     return code
