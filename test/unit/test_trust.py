@@ -59,9 +59,12 @@ def test_the_live_watch_says_once_when_the_run_stops_being_trustworthy():
     from dvsa_bringup.runner import TrustWatch
 
     said: list[str] = []
-    status = {"step": "1000", "watchdog_steps": "5", "late_steps": "0", "skipped_steps": "0"}
+    status = {"step": "0", "watchdog_steps": "0", "late_steps": "0", "skipped_steps": "0"}
     sup = SimpleNamespace(diagnostics={"/dvsa/plant": status})
     watch = TrustWatch(sup, said.append)
+    watch()
+    assert said == []  # a plant that has not stepped yet (lockstep, waiting for its first answer): no verdict
+    status["step"], status["watchdog_steps"] = "1000", "5"
     watch()
     assert said == []  # 0.5 % of the steps at zero torque: still trustworthy
     status["step"], status["watchdog_steps"] = "2000", "60"  # 3 %

@@ -36,6 +36,8 @@ class TrustWatch:
         if not plant or "watchdog_steps" not in plant:
             return False
         got = {k: int(float(plant[k])) for k in ("step", "watchdog_steps", "late_steps", "skipped_steps")}
+        if got["step"] + got["skipped_steps"] == 0:
+            return False  # nothing stepped yet (a lockstep plant waits for its first answer): no verdict
         v = trust.verdict(trust.Counts(got["step"] + got["skipped_steps"], min(got["watchdog_steps"], got["step"]),
                                        got["late_steps"], got["skipped_steps"]))
         if not v.trustworthy:
