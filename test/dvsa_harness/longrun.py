@@ -72,8 +72,11 @@ def lost_states(stamps_ns: np.ndarray, skipped: int = 0, dt_ns: int = 1_000_000)
 def run_realtime_graph(run_dir: Path, seconds: float, *, controller: str = "lqr", switch_period: float = 0.0,
                        warmup: float = 2.0, params_files: Sequence[Path] = (),
                        during: Callable[[Graph, Supervisor, float], bool] | None = None,
-                       say: Callable[[str], None] = lambda _: None) -> dict[str, Any]:
+                       say: Callable[[str], None] = lambda _: None, compose: Sequence[str] = ()) -> dict[str, Any]:
     """Run plant, clutch_manager, the controller and the recorder (4 processes) for ``seconds``.
+
+    ``compose``: the nodes loaded into one container process instead (runner.composed_nodes);
+    the per-process figures then name the container by its nodes (``plant+clutch_manager+...``).
 
     ``switch_period`` > 0 switches the stiffness that often through ``set_stiffness``.
     ``during(graph, supervisor, elapsed_s)`` runs every loop turn (~20 Hz), e.g. to inject faults;
@@ -83,7 +86,7 @@ def run_realtime_graph(run_dir: Path, seconds: float, *, controller: str = "lqr"
     """
     bag = run_dir / "bag"
     ctrl = registry.node_name(controller)
-    with Graph(run_dir / "logs") as graph, Supervisor(graph) as sup:
+    with Graph(run_dir / "logs", compose=compose) as graph, Supervisor(graph) as sup:
         start_base(graph, sup, "realtime", 7, bag, params_files)
         start = sup.sim_time + 1.0
         total = warmup + seconds + 2.0
@@ -91,7 +94,11 @@ def run_realtime_graph(run_dir: Path, seconds: float, *, controller: str = "lqr"
         start_controller(graph, controller, CONTROLLER_PARAMS, [default_parameter_file(), *params_files])
         sup.wait(lambda: sup.diagnostic(ctrl, "commands_sent") > 0, 30.0, f"{ctrl} to answer")
         sup.wait(lambda: sup.sim_time >= start + warmup, 30.0 + warmup, "the warm-up")
-        pids = {n: p.proc.pid for n, p in graph.nodes.items() if p.proc is not None}
+        by_pid: dict[int, list[str]] = {}
+        for n, p in graph.nodes.items():
+            if p.proc is not None:
+                by_pid.setdefault(p.proc.pid, []).append(n)
+        pids = {"+".join(ns): pid for pid, ns in by_pid.items()}
         first = {n: proc_sample(pid) for n, pid in pids.items()}
         plant_first = _steps(sup)
         t_first, w0_ns = time.monotonic(), time.time_ns()
@@ -111,7 +118,7 @@ def run_realtime_graph(run_dir: Path, seconds: float, *, controller: str = "lqr"
         w1_ns = time.time_ns()
         # A node restarted by ``during`` is a new process: only those alive since the start compare.
         last = {n: proc_sample(pid) for n, pid in pids.items()
-                if graph.nodes[n].alive() and graph.nodes[n].proc.pid == pid}
+                if all(graph.nodes[m].alive() and graph.nodes[m].proc.pid == pid for m in n.split("+"))}
         plant_last = _steps(sup)
         # The controller stops first so the plant's command count is final when read.
         graph.nodes[ctrl].expected_exit = True

@@ -91,15 +91,18 @@ def profile_file(name: str | None) -> list[Path]:
 
 
 def add_compose_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--compose", nargs="?", const="all", choices=("all", "nodes"), default=None,
-                   help="run the nodes in one process on one executor, as a component container would: "
-                        "plant, clutch_manager, the controller, the identifier and the recorder ('all', the "
-                        "default), or all but the recorder ('nodes': realtime only; a separate recorder cannot "
-                        "keep up with a composed lockstep run). Without it: one process per node")
+    p.add_argument("--compose", nargs="?", const="auto", choices=("auto", "all", "nodes"), default=None,
+                   help="run the nodes in one process on one executor, as a component container would. 'all': "
+                        "plant, clutch_manager, the controller, the identifier and the recorder; 'nodes': all but "
+                        "the recorder; 'auto' (the option alone): 'all' in lockstep, 'nodes' in realtime (measured: "
+                        "a composed lockstep run outruns a recorder in its own process, and in realtime a recorder "
+                        "in its own process keeps every message of a loaded host). Without it: a process per node")
 
 
 def check_compose(compose: str | None, mode: str) -> tuple[str, ...]:
     """The nodes to compose; ``nodes`` (recorder apart) is refused for lockstep, which would lose messages."""
+    if compose == "auto":
+        compose = "all" if mode == "lockstep" else "nodes"
     if compose == "nodes" and mode == "lockstep":
         raise UsageError("--compose nodes is for realtime runs: in lockstep the composed nodes step faster than a "
                          "recorder in its own process can take the messages, and the bag would miss steps; "

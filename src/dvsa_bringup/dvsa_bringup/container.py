@@ -24,6 +24,7 @@ import json
 import queue
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any, Callable, Sequence
@@ -31,6 +32,7 @@ from typing import Any, Callable, Sequence
 import rclpy
 from dvsa_common.rosutil import (apply_cpu_affinity, close_node, keep_dds_local, make_executor,
                                  stop_on_signals)
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
@@ -87,6 +89,7 @@ class Container:
 
     executor: Any
     nodes: dict[str, Any] = field(default_factory=dict)
+    DRAIN = 0.2  # wall s of spinning between taking a node off the executor and destroying it
 
     def load(self, req: LoadRequest) -> None:
         if req.name in self.nodes:
@@ -101,8 +104,11 @@ class Container:
     def unload(self, name: str) -> None:
         node = self.nodes.pop(name)
         self.executor.remove_node(node)
-        for _ in range(5):  # events already queued for it run before it is destroyed
-            self.executor.spin_once(timeout_sec=0.01)
+        # Events already queued for it (at 1 kHz, dozens) must run before it is destroyed: a queued
+        # event of a destroyed subscription raises InvalidHandle out of the executor.
+        deadline = time.monotonic() + self.DRAIN
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.005)
         close_node(node)
         say(f"unloaded {name}")
 
@@ -139,7 +145,10 @@ def serve(container: Container, requests: "queue.Queue[str | None]", stop: threa
                 container.unload(req)
             else:
                 say(f"unload {req!r}: no such node; loaded: {', '.join(container.nodes) or 'none'}")
-        container.executor.spin_once(timeout_sec=slice_s)
+        try:
+            container.executor.spin_once(timeout_sec=slice_s)
+        except InvalidHandle:  # an event of an unloaded node, queued before it left (as rclpy's executors skip it)
+            continue
 
 
 def parser() -> argparse.ArgumentParser:

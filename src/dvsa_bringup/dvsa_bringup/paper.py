@@ -43,7 +43,7 @@ def run_paper(args: argparse.Namespace) -> int:
     # --only may name derived scenarios too (paper-<kind>-bits7 for any registered kind: scenarios.lookup).
     table = {**table, **{n: scenarios.lookup(table, n) for n in names}}
     profile = getattr(args, "profile", None)
-    compose = runner.composed_nodes(getattr(args, "compose", None))
+    compose = runner.composed_nodes("all" if getattr(args, "compose", None) else None)  # every run is lockstep
     run_dir = new_run_dir(args.runs, "paper" if profile is None else f"paper-{profile}")
     console.print(f"[bold]dvsa paper[/] -> {run_dir}" + (f" (ideal, then profile {profile})" if profile else ""))
     # 2 s of ringdown still gives 11-63 cycles per configuration (bits 1 load side is the fewest).

@@ -5,6 +5,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Collection, Sequence
@@ -201,6 +202,9 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
     return RunResult(bag, codes)
 
 
+IDENTIFICATION_STALL_S = 180.0  # wall s without a finished experiment before the run is called stuck
+
+
 def run_identification(run_dir: Path, output: Path, params: dict[str, Any] | None = None,
                        progress: Callable[[float], None] | None = None, expected: int = 14,
                        stop_flag: threading.Event | None = None,
@@ -214,15 +218,24 @@ def run_identification(run_dir: Path, output: Path, params: dict[str, Any] | Non
         graph.start("identifier", "identifier", {"output": str(output), **sim_params("lockstep"), **(params or {})},
                     [default_parameter_file(), *params_files])
 
+        # Bounded by progress, not by a total: a loaded host (or a profile's slower plant) may take
+        # minutes, but an identifier that finishes no experiment for STALL_S has stopped.
+        last = {"count": 0, "at": time.monotonic()}
+
         def done() -> bool:
             if stop_flag is not None and stop_flag.is_set():
                 raise Stop()
             experiments = {(r.side, r.bits, r.initial_condition) for r in sup.results}
             if progress is not None:
                 progress(min(1.0, len(experiments) / max(expected, 1)))
+            if len(experiments) > last["count"]:
+                last.update(count=len(experiments), at=time.monotonic())
+            elif time.monotonic() - last["at"] > IDENTIFICATION_STALL_S:
+                raise NodeStartError(f"the identifier finished no experiment for {IDENTIFICATION_STALL_S:g} s "
+                                     f"({last['count']} of {expected} done); see {run_dir / 'logs'}")
             return output.exists() and len(experiments) >= expected
 
-        sup.wait(done, 60.0 + 20.0 * expected, f"the identifier to write {output}")
+        sup.wait(done, float("inf"), f"the identifier to write {output}")
         results = list(sup.results)
         codes = graph.stop(STOP_ORDER)
     return RunResult(bag, codes), results
