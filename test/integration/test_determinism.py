@@ -15,7 +15,7 @@ from conftest import spin_until
 
 from dvsa_bringup import scenarios
 from dvsa_bringup.bag import JointSeries, read_run
-from dvsa_bringup.runner import composed_nodes, run_scenario
+from dvsa_bringup.runner import Session, composed_nodes, run_scenario
 from dvsa_control.registry import make_controller
 from dvsa_control.simulate import simulate
 from dvsa_control.trajectory import CubicTrajectory
@@ -183,6 +183,15 @@ def test_lockstep_runs_are_bit_identical_and_equal_simulate(tmp_path: Path) -> N
             f"run {i}: states {js_stamps[[0, -1]]}, commands {cmd_stamps[[0, -1]]} ({len(js_stamps)}, "
             f"{len(cmd_stamps)}), expected 0..{n} ms")
         recorded.append((js, cmd[:, 4:6]))
+
+    # One persistent graph (dvsa paper's): another run first, so the plant, controller and recorder
+    # this run loads follow a used graph; its bag must equal a fresh graph's.
+    with Session(tmp_path / "session-logs") as session:
+        run_scenario(scenarios.for_controller(sc, "lqr"), tmp_path / "session-first", session=session)
+        run = read_run(run_scenario(sc, tmp_path / "session-second", session=session).bag)
+    _, js = one_per_stamp(run.joint_states)
+    _, cmd = one_per_stamp(run.torque_command)
+    recorded.append((js, cmd[:, 4:6]))
 
     # Bit for bit: the same IEEE doubles, not merely close.
     for i, (js, cmd) in enumerate(recorded[1:], start=1):

@@ -60,6 +60,9 @@ def parser() -> argparse.ArgumentParser:
     pa.add_argument("--record-duration", type=float, default=None, help="ringdown length per experiment [s]")
     pa.add_argument("--bits", type=int, nargs="*", default=None, help="bits levels to identify (default 1..7)")
     add_profile_option(pa, " (the report then shows the ideal run beside it)")
+    pa.add_argument("--fresh-graphs", action="store_true",
+                    help="a fresh graph (a process per node, or one container with --compose) per run instead "
+                         "of one graph for the whole reproduction; the results are the same, bit for bit")
     add_compose_option(pa)
     an = sub.add_parser("analyze", help="metrics and figures of a bag recorded by the graph")
     an.add_argument("bag", type=Path)

@@ -190,6 +190,7 @@ class Container:
 
     process: NodeProcess
     members: dict[str, ComposedNode] = field(default_factory=dict)
+    keep: bool = False  # a persistent graph: the container outlives its last member (Graph.close ends it)
 
     def load(self, name: str, component: str, args: Sequence[str]) -> ComposedNode:
         from .container import LoadRequest
@@ -205,7 +206,7 @@ class Container:
 
     def stop_if_empty(self, timeout: float) -> int | None:
         """With every member unloaded: end of input, the container exits (else SIGINT, SIGTERM, SIGKILL)."""
-        if any(not m.unloaded for m in self.members.values()):
+        if self.keep or any(not m.unloaded for m in self.members.values()):
             return 0 if self.process.alive() else self.process.proc.returncode
         stdin = self.process.proc.stdin
         if stdin is not None and not stdin.closed:
@@ -232,11 +233,13 @@ class Graph:
     """The processes of one run; a context manager that always stops what it started.
 
     ``compose``: names of the nodes to load into one container process (composition) instead of
-    starting each as its own process.
+    starting each as its own process. ``persistent``: the container stays up when its nodes are
+    stopped, for the next run's nodes (several scenarios on one graph); ``close()`` ends it.
     """
 
     def __init__(self, log_dir: Path, network: bool = False, forward_warnings: bool = True,
-                 compose: Collection[str] = ()) -> None:
+                 compose: Collection[str] = (), persistent: bool = False) -> None:
+        self.persistent = persistent
         self.log_dir = log_dir
         self.forwarder = LogForwarder() if forward_warnings else None
         self.network = network
@@ -269,8 +272,17 @@ class Graph:
             process.start(self.env, stdin=subprocess.PIPE)
             if self.forwarder is not None:
                 self.forwarder.follow("container", process.log_path)
-            self.container = Container(process)
+            self.container = Container(process, keep=self.persistent)
         return self.container
+
+    def close(self) -> None:
+        """Stop every node, and end a persistent graph's container."""
+        self.stop()
+        if self.container is not None:
+            self.container.keep = False
+            self.container.stop_if_empty(15.0)
+        if self.forwarder is not None:
+            self.forwarder.close()
 
     def check(self) -> None:
         """Raise NodeDied for the first node that ended unexpectedly."""
@@ -290,7 +302,7 @@ class Graph:
                 self.nodes[name].interrupt()
             for name in stage:
                 codes[name] = self.nodes[name].stop()
-        if self.forwarder is not None:
+        if self.forwarder is not None and not self.persistent:
             self.forwarder.close()
         return codes
 
@@ -298,7 +310,7 @@ class Graph:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.stop()
+        self.close()
 
 
 def wait_for(condition: Any, timeout: float, what: str, graph: Graph | None = None, spin: Any = None,

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -43,7 +44,9 @@ def run_paper(args: argparse.Namespace) -> int:
     # --only may name derived scenarios too (paper-<kind>-bits7 for any registered kind: scenarios.lookup).
     table = {**table, **{n: scenarios.lookup(table, n) for n in names}}
     profile = getattr(args, "profile", None)
-    compose = runner.composed_nodes("all" if getattr(args, "compose", None) else None)  # every run is lockstep
+    fresh = bool(getattr(args, "fresh_graphs", False))
+    # Every run is lockstep: composed, the recorder too. (A session always composes every node.)
+    compose = runner.composed_nodes("all" if getattr(args, "compose", None) else None)
     run_dir = new_run_dir(args.runs, "paper" if profile is None else f"paper-{profile}")
     console.print(f"[bold]dvsa paper[/] -> {run_dir}" + (f" (ideal, then profile {profile})" if profile else ""))
     # 2 s of ringdown still gives 11-63 cycles per configuration (bits 1 load side is the fewest).
@@ -75,20 +78,24 @@ def run_paper(args: argparse.Namespace) -> int:
                 progress.update(overall, completed=done + fraction * weights[name])
             return update
 
-        for label, folder, files, method in passes:
-            one = Pass(label, method=method, identified=folder / "identified_params.yaml")
-            _, one.results = runner.run_identification(folder / "identification", one.identified,
-                                                       {**ident_params, "method": method},
-                                                       stage(f"{label}/identification"), expected,
-                                                       params_files=files, compose=compose)
-            done += weights[f"{label}/identification"]
-            for name in names:
-                result = runner.run_scenario(table[name], folder / name, [*files, one.identified],
-                                             progress=stage(f"{label}/{name}"), compose=compose)
-                one.summaries[name] = analyze(result.bag, folder / name)
-                done += weights[f"{label}/{name}"]
-                progress.update(overall, completed=done)
-            done_passes.append(one)
+        with contextlib.ExitStack() as stack:
+            # One graph for every run (nodes loaded per run), unless --fresh-graphs asks for the old way.
+            session = None if fresh else stack.enter_context(runner.Session(run_dir / "logs"))
+            for label, folder, files, method in passes:
+                one = Pass(label, method=method, identified=folder / "identified_params.yaml")
+                _, one.results = runner.run_identification(folder / "identification", one.identified,
+                                                           {**ident_params, "method": method},
+                                                           stage(f"{label}/identification"), expected,
+                                                           params_files=files, compose=compose, session=session)
+                done += weights[f"{label}/identification"]
+                for name in names:
+                    result = runner.run_scenario(table[name], folder / name, [*files, one.identified],
+                                                 progress=stage(f"{label}/{name}"), compose=compose,
+                                                 session=session)
+                    one.summaries[name] = analyze(result.bag, folder / name)
+                    done += weights[f"{label}/{name}"]
+                    progress.update(overall, completed=done)
+                done_passes.append(one)
     wall = time.monotonic() - started
     ideal = done_passes[0]
     report = write_report(run_dir, ideal.results, ideal.summaries, table, ideal.identified, wall,

@@ -6,9 +6,10 @@ import signal
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Collection, Sequence
+from typing import Any, Callable, Collection, Iterator, Sequence
 
 from dvsa_common import names
 from dvsa_common.config import default_parameter_file
@@ -61,6 +62,48 @@ def composed_nodes(option: str | None) -> tuple[str, ...]:
     if option not in ("nodes", "all"):
         raise ValueError(f"compose must be 'nodes' or 'all', got {option!r}")
     return ("plant", "clutch_manager", "identifier", *controller_nodes(), *(("recorder",) if option == "all" else ()))
+
+
+class Session:
+    """One graph for several runs (``dvsa paper``): one container process with every node composed
+    and one supervisor; each run loads its nodes with its own parameters and unloads them at its end,
+    so no run pays for process start-up and discovery, and each starts from a fresh plant at t = 0
+    (a lockstep run is bit-identical to one on a fresh graph)."""
+
+    def __init__(self, log_dir: Path, network: bool = False) -> None:
+        self.graph = Graph(log_dir, network, compose=composed_nodes("all"), persistent=True)
+        try:
+            self.sup = Supervisor(self.graph)
+        except BaseException:
+            self.graph.close()
+            raise
+
+    def close(self) -> None:
+        self.sup.close()
+        self.graph.close()
+
+    def __enter__(self) -> "Session":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@contextmanager
+def graph_for(run_dir: Path, session: Session | None, network: bool = False, external: Collection[str] = (),
+              compose: Collection[str] = ()) -> Iterator[tuple[Graph, Supervisor]]:
+    """A fresh graph and supervisor for one run, or the session's: its run's nodes are stopped at
+    the end, and awaited gone (their bags closed) before the next run loads its own."""
+    if session is None:
+        with Graph(run_dir / "logs", network, compose=compose) as graph, Supervisor(graph, external) as sup:
+            yield graph, sup
+        return
+    try:
+        yield session.graph, session.sup
+    finally:
+        session.graph.stop(STOP_ORDER)
+        session.sup.wait_gone(list(session.graph.nodes))
+        session.sup.reset()
 
 
 def start_controller(graph: Graph, kind: str, params: dict[str, Any], params_files: Sequence[Path]) -> str:
@@ -149,19 +192,20 @@ def check_external(sup: Supervisor, nodes: Sequence[str], mode: str) -> None:
 def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path] = (),
                  stop_flag: threading.Event | None = None, progress: Callable[[float], None] | None = None,
                  network: bool = False, external: Collection[str] = (),
-                 during: Callable[[Graph, float], None] | None = None, compose: Collection[str] = ()) -> RunResult:
+                 during: Callable[[Graph, float], None] | None = None, compose: Collection[str] = (),
+                 session: Session | None = None) -> RunResult:
     """Run ``scenario`` to its end, recording ``run_dir/bag``; every process is stopped on return.
 
     ``external``: nodes running elsewhere (not the recorder: the bag must be here to analyze).
     ``during(graph, t)``: called every wait slice with the graph time ``t`` [s] from the scenario's
     start (tests and benchmarks inject faults with it). ``compose``: nodes to run in one container
-    process (``composed_nodes()``).
+    process (``composed_nodes()``). ``session``: run on that persistent graph instead of a fresh one.
     """
     if "recorder" in external:
         raise ValueError("run_scenario records its own bag: the recorder cannot be external")
     bag = run_dir / "bag"
     ctrl = registry.node_name(scenario.controller)
-    with Graph(run_dir / "logs", network, compose=compose) as graph, Supervisor(graph, external) as sup:
+    with graph_for(run_dir, session, network, external, compose) as (graph, sup):
         start_base(graph, sup, scenario.mode, scenario.bits, bag, params_files, external=external)
         files = [default_parameter_file(), *params_files]
         realtime = scenario.mode != "lockstep"
@@ -208,12 +252,13 @@ IDENTIFICATION_STALL_S = 180.0  # wall s without a finished experiment before th
 def run_identification(run_dir: Path, output: Path, params: dict[str, Any] | None = None,
                        progress: Callable[[float], None] | None = None, expected: int = 14,
                        stop_flag: threading.Event | None = None,
-                       params_files: Sequence[Path] = (), compose: Collection[str] = ()) -> tuple[RunResult, list[Any]]:
+                       params_files: Sequence[Path] = (), compose: Collection[str] = (),
+                       session: Session | None = None) -> tuple[RunResult, list[Any]]:
     """Plant (lockstep), clutch manager, recorder and the identifier until it wrote ``output``.
 
     ``params_files`` (e.g. a profile) load after config/dvsa.yaml for every node."""
     bag = run_dir / "bag"
-    with Graph(run_dir / "logs", compose=compose) as graph, Supervisor(graph) as sup:
+    with graph_for(run_dir, session, compose=compose) as (graph, sup):
         start_base(graph, sup, "lockstep", 0, bag, params_files)
         graph.start("identifier", "identifier", {"output": str(output), **sim_params("lockstep"), **(params or {})},
                     [default_parameter_file(), *params_files])

@@ -71,6 +71,24 @@ class Supervisor:
         self.node.create_subscription(IdentificationResult, names.IDENTIFICATION, self.results.append, qos.RESULTS)
         self._reference_pub = self.node.create_publisher(JointTrajectory, names.REFERENCE, qos.LATCHED)
 
+    def reset(self) -> None:
+        """Forget the last run (a persistent graph's next run starts a fresh plant at t = 0).
+
+        The reference publisher is made anew: its latched last reference would otherwise reach the
+        next run's recorder and controller before that run's own.
+        """
+        self.sim_time = -1.0
+        self.results.clear()
+        self.diagnostics.clear()
+        self.node.destroy_publisher(self._reference_pub)
+        self._reference_pub = self.node.create_publisher(JointTrajectory, names.REFERENCE, qos.LATCHED)
+
+    def wait_gone(self, node_names: Iterable[str], timeout: float = 30.0) -> None:
+        """Wait until none of ``node_names`` is on the graph (their outputs are closed by then)."""
+        gone = [n for n in node_names]
+        self.wait(lambda: not any(self.node_up(n) for n in gone), timeout,
+                  f"{', '.join(gone)} to leave the graph")
+
     def _on_state(self, msg: ActuatorState) -> None:
         self.sim_time = to_ns(msg.header.stamp) * 1e-9
 

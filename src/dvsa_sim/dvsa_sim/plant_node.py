@@ -199,9 +199,14 @@ class PlantNode(Node):
             if now - self._waiting_since >= self.lockstep_timeout and not self._timed_out:
                 self._timed_out = True
                 self.lockstep_waits += 1
-                self.get_logger().warning(
-                    f"lockstep: no command answering t = {self.plant.stamp_ns * 1e-9:.3f} s for "
-                    f"{now - self._waiting_since:.1f} s; holding the state until a controller answers")
+                text = (f"lockstep: no command answering t = {self.plant.stamp_ns * 1e-9:.3f} s for "
+                        f"{now - self._waiting_since:.1f} s; holding the state until a controller answers")
+                # Before any step, waiting is how a run starts (its controller is started after the plant).
+                # (Two call sites: an rclpy logger call site keeps one severity.)
+                if self.actuator.step_count:
+                    self.get_logger().warning(text)
+                else:
+                    self.get_logger().info(text)
             self._publish(announce=True)
 
     # -- inputs --------------------------------------------------------------------------------
