@@ -89,7 +89,7 @@ class Container:
 
     executor: Any
     nodes: dict[str, Any] = field(default_factory=dict)
-    DRAIN = 0.2  # wall s of spinning between taking a node off the executor and destroying it
+    DRAIN = 0.2  # most wall s of spinning between taking a node off the executor and destroying it
 
     def load(self, req: LoadRequest) -> None:
         if req.name in self.nodes:
@@ -107,8 +107,10 @@ class Container:
         # Events already queued for it (at 1 kHz, dozens) must run before it is destroyed: a queued
         # event of a destroyed subscription raises InvalidHandle out of the executor.
         deadline = time.monotonic() + self.DRAIN
-        while time.monotonic() < deadline:
+        while (started := time.monotonic()) < deadline:
             self.executor.spin_once(timeout_sec=0.005)
+            if time.monotonic() - started >= 0.005:
+                break  # a slice with nothing to run: the queue is empty
         close_node(node)
         say(f"unloaded {name}")
 

@@ -38,7 +38,6 @@ import logging
 from dataclasses import dataclass, field
 from typing import Callable
 
-import control
 import numpy as np
 import scipy.linalg
 from dvsa_sim import model
@@ -223,6 +222,9 @@ def design_lqr_servo(params: ActuatorParams, bits: int, q_weight: ArrayLike = DE
     if mode is not None:
         why = " (no spring engaged: T_in cannot move the load)" if underactuated and bits == 0 else ""
         raise DesignError(f"LQR design for bits {bits}: uncontrollable mode z = {mode:.6g}{why}")
+    import control  # here, not at the top: importing python-control (scipy.signal) costs seconds at every
+    # process start (dvsa, each node listing the registry), and only a gain design needs it
+
     try:
         k_hat, _, poles = control.dlqr(phi, gamma, q, r)
     except Exception as exc:  # noqa: BLE001 - slycot/scipy raise assorted types; say which bits
