@@ -160,3 +160,28 @@ def test_mpc_implements_the_controller_protocol_through_make_controller():
 def test_invalid_settings_are_refused(kwargs, error, words):
     with pytest.raises(error, match=words):
         MpcController(P, DT, **kwargs)
+
+
+def test_a_state_announced_again_gets_the_same_answer_and_the_run_repeats_bit_for_bit():
+    """Lockstep re-announces a waiting state; solving it twice moved MPC's warm start (runs then
+    differed by 1e-12 rad). The loop answers a repeated (stamp, state) from its last answer."""
+    from dvsa_control.loop import ControlLoop
+
+    traj = paper_reference()
+
+    def run(repeat_at: set[int]) -> list[np.ndarray]:
+        loop = ControlLoop(make_controller("mpc", ActuatorParams(), 1e-3), 1e-3)
+        loop.set_reference(traj, 0.0)
+        loop.set_plan(ClutchPlan(7))
+        q = np.zeros(4)
+        out = []
+        for k in range(40):
+            a = loop.answer(k * 1_000_000, q)
+            if k in repeat_at:
+                assert np.array_equal(loop.answer(k * 1_000_000, q).torque, a.torque)
+            out.append(a.torque)
+            q = q + 1e-3 * np.array([q[1], a.torque[0], q[3], a.torque[1]])  # any deterministic drift
+        return out
+
+    plain, repeated = run(set()), run({0, 1, 17})
+    assert all(np.array_equal(a, b) for a, b in zip(plain, repeated))

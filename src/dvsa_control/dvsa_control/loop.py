@@ -54,6 +54,7 @@ class ControlLoop:
         self.first_stamp_ns: int | None = None
         self.latest_ns: int | None = None  # stamp of the newest state answered
         self.skipped_states = 0  # states never answered because a newer one was there first
+        self._last: tuple[int, bytes, Answer] | None = None  # (stamp, state bytes, answer) of the latest answer
 
     # -- inputs -------------------------------------------------------------------------------------
     def set_reference(self, trajectory: CubicTrajectory, start: float | None) -> None:
@@ -114,6 +115,12 @@ class ControlLoop:
         """
         if self.require_reference and self.holder.trajectory is None:
             return None
+        key = np.ascontiguousarray(q, dtype=float).tobytes()
+        if self._last is not None and self._last[0] == stamp_ns and self._last[1] == key:
+            # A state announced again (lockstep: our answer had not arrived yet) gets the same answer:
+            # solving again would move a stateful law (MPC's warm start, an integrator) and the run
+            # would no longer repeat bit for bit.
+            return self._last[2]
         clutch = self.clutch_at(stamp_ns, q)
         if clutch is None:
             return None
@@ -124,7 +131,9 @@ class ControlLoop:
         ref = self.holder.sample(t, q, self.preview_steps, self.dt)  # sampled when answered: a start of None is now
         s = self._status
         status = PlantStatus(s.watchdog_tripped, s.motor_clamped, s.load_clamped, applied)
-        return Answer(self.controller.update(t, q, ref, clutch, status) * self.ramp(stamp_ns), ref)
+        answer = Answer(self.controller.update(t, q, ref, clutch, status) * self.ramp(stamp_ns), ref)
+        self._last = (stamp_ns, key, answer)
+        return answer
 
 
 class DuplicateFilter:
