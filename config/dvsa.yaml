@@ -30,3 +30,9 @@
     lockstep_timeout: 1.0    # lockstep: wall seconds to wait for a command before saying so
     max_catch_up: 200        # realtime: late steps run back-to-back at most; beyond, time is skipped
     backlash_substeps: 20
+    # recorder. Chunk compression of the MCAP bag, as rosbag2's MCAP storage presets of the same
+    # names: none (chunks as they are), zstd_fast (zstd level -5), zstd_small (zstd level 19: the
+    # smallest bags, by far the most CPU). Any MCAP reader, rosbags and `dvsa analyze` read all three;
+    # sqlite3 storage takes none only. Sizes and CPU per choice: bench/bench_recording.py.
+    compression: none
+    flush_period: 0.5        # s between chunk closes (a SIGKILL loses at most this); a chunk compresses alone

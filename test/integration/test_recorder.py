@@ -1,8 +1,8 @@
 """The recorder writes complete, decodable bags, and bags cut short still read back.
 
-(a) in one process, 1 kHz for 3 s: every message published is in the bag (zero lost), and the
-    independent ``mcap`` + ``mcap_ros2`` reader decodes our own message types from the embedded
-    definitions;
+(a) in one process, 1 kHz for 3 s: every message published is in the bag (zero lost), also with
+    zstd-compressed chunks, and the independent ``mcap`` + ``mcap_ros2`` reader decodes our own
+    message types from the embedded definitions;
 (b) the recorder as its own process, stopped by SIGINT mid-run: the bag is closed properly and
     holds every joint state published before the signal except at most IN_FLIGHT_BOUND in flight;
 (c) the same, killed by SIGKILL: the bag reads back up to its last complete chunk, ``truncated``.
@@ -127,12 +127,14 @@ def assert_contiguous_from_zero(run: bag.Run) -> int:
     return int(stamps.size)
 
 
-@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+# zstd_small: the dearest compression (zstd level 19) must lose nothing at 1 kHz either.
+@pytest.mark.parametrize("storage, compression", [("mcap", "none"), ("mcap", "zstd_small"), ("sqlite3", "none")])
 def test_recorder_in_one_process_loses_nothing_at_1khz(ros: rclpy.context.Context, tmp_path: Path,
-                                                       storage: str) -> None:
+                                                       storage: str, compression: str) -> None:
     out = tmp_path / "bag"
     recorder = RecorderNode(context=ros, parameter_overrides=[Parameter("output", value=str(out)),
-                                                              Parameter("storage", value=storage)])
+                                                              Parameter("storage", value=storage),
+                                                              Parameter("compression", value=compression)])
     publisher = Publisher(ros)
     executor = EventsExecutor(context=ros)
     executor.add_node(recorder)
@@ -171,7 +173,8 @@ def test_recorder_in_one_process_loses_nothing_at_1khz(ros: rclpy.context.Contex
     np.testing.assert_allclose(run.joint_states.position[:, 0], np.arange(3000) * 1e-3)
     np.testing.assert_array_equal(run.actuator_state.bits, [2] * 10 + [5] * 20)
     assert recorder.written_counts() == recorder.counts(), "the writer wrote what the callbacks got"
-    print(f"\n1 kHz, one process, {storage}: max queue depth {recorder.max_queue_depth}")
+    assert run.custom_data["dvsa.recorder.compression"] == compression
+    print(f"\n1 kHz, one process, {storage} {compression}: max queue depth {recorder.max_queue_depth}")
     if storage != "mcap":
         return
 

@@ -6,6 +6,7 @@ offsets, the torques known constants, the latencies known delays, so every metri
 """
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import math
@@ -248,11 +249,12 @@ def storage_bytes(path: Path) -> bytes:
     return next(p for p in path.iterdir() if p.suffix in SUFFIXES).read_bytes()
 
 
-@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_a_bag_killed_after_a_flush_keeps_every_message_written_before_it(tmp_path: Path, storage: str) -> None:
+@pytest.mark.parametrize("storage, compression", [("mcap", "none"), ("mcap", "zstd_fast"), ("sqlite3", "none")])
+def test_a_bag_killed_after_a_flush_keeps_every_message_written_before_it(tmp_path: Path, storage: str,
+                                                                          compression: str) -> None:
     synth = Synth()
     messages = synthetic_messages(synth)
-    writer = BagWriter(tmp_path / "full", storage)
+    writer = BagWriter(tmp_path / "full", storage, compression)
     writer.open()
     conns = {name: writer.add_connection(name, msgtype, msgdef=synth.lib.msgdef(msgtype),
                                          rihs01=synth.lib.rihs01(msgtype)) for name, msgtype in TYPES.items()}
@@ -294,18 +296,25 @@ def test_our_mcap_is_read_by_rosbags_and_by_the_mcap_library_alike(tmp_path: Pat
     assert "offered_qos_profiles" in dict(summary.channels[1].metadata)
 
 
-def test_the_threaded_writer_is_a_context_manager_and_refuses_bad_options(tmp_path: Path) -> None:
+def offered_qos() -> Any:
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability
 
+    return Qos(QosHistory.KEEP_LAST, 10, QosReliability.RELIABLE, QosDurability.VOLATILE, INFINITE, INFINITE,
+               QosLiveliness.AUTOMATIC, INFINITE, False)
+
+
+def test_the_threaded_writer_is_a_context_manager_and_refuses_bad_options(tmp_path: Path) -> None:
     lib = bag.TypeLibrary.for_graph()
-    offered = Qos(QosHistory.KEEP_LAST, 10, QosReliability.RELIABLE, QosDurability.VOLATILE, INFINITE, INFINITE,
-                  QosLiveliness.AUTOMATIC, INFINITE, False)
-    topics = [(bag.JOINT_STATES, TYPES[bag.JOINT_STATES], offered)]
+    topics = [(bag.JOINT_STATES, TYPES[bag.JOINT_STATES], offered_qos())]
     with pytest.raises(WriterOptionError, match="storage must be one of mcap, sqlite3"):
         ThreadedBagWriter(tmp_path / "a", topics, lib, storage="zip")
     with pytest.raises(WriterOptionError, match="flush_period must be > 0"):
         ThreadedBagWriter(tmp_path / "b", topics, lib, flush_period=0.0)
-    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    with pytest.raises(WriterOptionError, match="compression must be one of none, zstd_fast, zstd_small, got 'lz4'"):
+        ThreadedBagWriter(tmp_path / "d", topics, lib, compression="lz4")
+    with pytest.raises(WriterOptionError, match="compression zstd_fast compresses MCAP chunks: storage sqlite3"):
+        ThreadedBagWriter(tmp_path / "e", topics, lib, storage="sqlite3", compression="zstd_fast")
+    assert not any((tmp_path / name).exists() for name in "abde")
     synth = Synth()
     with ThreadedBagWriter(tmp_path / "c", topics, lib, flush_period=0.01) as writer:
         for k in range(50):
@@ -313,6 +322,74 @@ def test_the_threaded_writer_is_a_context_manager_and_refuses_bad_options(tmp_pa
     writer.put(0, T0_NS, b"late")  # after close: dropped and counted, never written
     assert (tmp_path / "c" / "metadata.yaml").is_file() and writer.written_counts() == {bag.JOINT_STATES: 50}
     assert writer.dropped == 1 and len(bag.read_run(tmp_path / "c").joint_states) == 50
+
+
+def record(path: Path, messages: list[tuple[str, int, bytes]], compression: str) -> bag.Run:
+    """``messages`` through the recorder's writer (a flush every 10 ms), read back."""
+    index = {name: i for i, name in enumerate(TYPES)}
+    topics = [(name, msgtype, offered_qos()) for name, msgtype in TYPES.items()]
+    with ThreadedBagWriter(path, topics, bag.TypeLibrary.for_graph(), flush_period=0.01,
+                           compression=compression) as writer:
+        for name, log_ns, data in messages:
+            writer.put(index[name], log_ns, data)
+    return bag.read_run(path)
+
+
+def as_data(value: Any) -> Any:
+    """Dataclasses (and tuples of them) as dicts, which ``np.testing.assert_equal`` compares field by field."""
+    if dataclasses.is_dataclass(value):
+        return dataclasses.asdict(value)  # type: ignore[arg-type]
+    return [as_data(v) for v in value] if isinstance(value, tuple) else value
+
+
+def mcap_chunks(path: Path) -> list[Any]:
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    with next(path.glob("*.mcap")).open("rb") as f:
+        return [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+
+
+@pytest.mark.parametrize("compression", ["zstd_fast", "zstd_small"])
+def test_a_compressed_bag_holds_every_message_and_reads_back_equal(tmp_path: Path, compression: str) -> None:
+    messages = synthetic_messages(Synth())[:4004]  # the latched ones, then ~0.8 s of the 1 kHz streams
+    plain, packed = record(tmp_path / "none", messages, "none"), record(tmp_path / compression, messages, compression)
+    assert {c.compression for c in mcap_chunks(tmp_path / compression)} == {"zstd"}
+    assert {c.compression for c in mcap_chunks(tmp_path / "none")} == {""}
+    assert not packed.truncated and packed.custom_data["dvsa.recorder.compression"] == compression
+    assert packed.counts == plain.counts and sum(packed.counts.values()) == len(messages)
+    for name in ("joint_states", "torque_command", "desired", "actuator_state", "clutch_state", "identification",
+                 "references", "duplicates", "log_range", "topic_types", "raw_joint_states"):
+        np.testing.assert_equal(as_data(getattr(packed, name)), as_data(getattr(plain, name)), err_msg=name)
+
+
+def test_the_presets_compress_chunks_at_their_own_zstd_levels(tmp_path: Path) -> None:
+    import zstandard
+    from mcap.writer import zstandard as mcap_zstandard
+
+    synth = Synth()
+    sizes = {}
+    for compression in ("none", "zstd_fast", "zstd_small"):
+        with BagWriter(tmp_path / compression, "mcap", compression) as writer:
+            conns = {name: writer.add_connection(name, msgtype, msgdef=synth.lib.msgdef(msgtype),
+                                                 rihs01=synth.lib.rihs01(msgtype)) for name, msgtype in TYPES.items()}
+            for name, log_ns, data in synthetic_messages(synth)[:2000]:
+                writer.write(conns[name], log_ns, data)
+        (chunk,) = mcap_chunks(tmp_path / compression)  # 2000 messages fill less than any preset's chunk
+        sizes[compression] = len(chunk.data)
+    assert sizes["zstd_small"] < 0.8 * sizes["zstd_fast"] < 0.8 * sizes["none"], sizes
+    data = bytes(synthetic_messages(synth)[5][2]) * 100
+    assert mcap_zstandard.compress(data) == zstandard.compress(data), "other mcap writers keep mcap's own level"
+
+
+def test_analyze_reads_a_compressed_bag(tmp_path: Path) -> None:
+    synth = Synth()
+    messages = [(bag.JOINT_STATES, T0_NS + k * DT_NS, synth.joint(T0_NS + k * DT_NS, [0, 0], [1, 1], [2, 2]))
+                for k in range(100)]
+    record(tmp_path / "bag", messages, "zstd_fast")
+    result = analyze(tmp_path / "bag", tmp_path / "out")
+    assert result["truncated"] is False and result["power"]["total"]["energy_J"] == pytest.approx(2 * 2 * 0.099)
+    assert result["bag"]["recorder"]["dvsa.recorder.compression"] == "zstd_fast"
 
 
 def test_salvage_readers_are_registered_by_storage_kind() -> None:

@@ -14,6 +14,7 @@ from dvsa_control import registry
 
 from . import runner, scenarios
 from .analysis import add_window_options, analyze, trust_line, window_options
+from .bag.writer import COMPRESSIONS
 from .errors import BagError, RunFolderError
 from .graph import NodeDied, NodeLost, NodeStartError
 from .paper import run_paper
@@ -44,6 +45,7 @@ def parser() -> argparse.ArgumentParser:
     add_profile_option(up)
     add_graph_options(up)
     add_compose_option(up)
+    add_compression_option(up)
     sc = sub.add_parser("scenario", help="run one scenario of config/scenarios.yaml, record it, analyze it")
     sc.add_argument("name")
     sc.add_argument("--scenarios", type=Path, default=None, help="scenario file (default: config/scenarios.yaml)")
@@ -54,6 +56,7 @@ def parser() -> argparse.ArgumentParser:
                          f"controller parameters are dropped): {', '.join(registry.names())}")
     add_graph_options(sc)
     add_compose_option(sc)
+    add_compression_option(sc)
     pa = sub.add_parser("paper", help="the main job: identification, the control scenarios, figures, report.md")
     pa.add_argument("--scenarios", type=Path, default=None)
     pa.add_argument("--only", nargs="*", default=None, help="run only these scenarios of the paper list")
@@ -122,6 +125,20 @@ def add_graph_options(p: argparse.ArgumentParser) -> None:
                         f"the graph and use it; repeatable; one of {', '.join(EXTERNAL_NODES)}")
 
 
+def add_compression_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--compression", choices=tuple(COMPRESSIONS), default=None,
+                   help="the recorder's MCAP chunk compression (default: config/dvsa.yaml's, none): "
+                        + "; ".join(f"{c.name}: {c.meaning}" for c in COMPRESSIONS.values()))
+
+
+def check_compression(compression: str | None, external: Sequence[str]) -> str | None:
+    """``--compression``, unless the recorder is external (its own parameters decide there)."""
+    if compression is not None and names.RECORDER in external:
+        raise UsageError(f"--compression sets the recorder dvsa starts; with --external recorder start that "
+                         f"recorder with -p compression:={compression}")
+    return compression
+
+
 def check_external(nodes: Sequence[str], controller: str, command: str) -> tuple[str, ...]:
     """The ``--external`` names, validated and de-duplicated (in order)."""
     unknown = [n for n in nodes if n not in EXTERNAL_NODES]
@@ -158,15 +175,17 @@ def dispatch(args: argparse.Namespace) -> int:
         if args.mode not in MODES:
             raise UsageError(f"unknown mode {args.mode!r}; valid: {', '.join(MODES)}")
         external = check_external(args.external, args.controller, "up")
+        compression = check_compression(args.compression, external)
         files = [*profile_file(args.profile), *(check_file(f) for f in args.params_file)]
         run_dir = new_run_dir(args.runs, f"up-{args.controller}")
         return runner.run_up(args.controller, args.mode, run_dir, files, args.network, print, external,
-                             check_compose(args.compose, args.mode))
+                             check_compose(args.compose, args.mode), compression)
     if args.command == "scenario":
         scenario = scenarios.get(args.name, args.scenarios)
         if args.controller is not None:
             scenario = scenarios.for_controller(scenario, args.controller)
         external = check_external(args.external, scenario.controller, "scenario")
+        compression = check_compression(args.compression, external)
         files = [*profile_file(args.profile), *(check_file(f) for f in args.params_file)]
         run_dir = new_run_dir(args.runs, scenario.name)
         elsewhere = f"; external: {', '.join(external)}" if external else ""
@@ -177,7 +196,8 @@ def dispatch(args: argparse.Namespace) -> int:
         restore = runner.on_signals(flag)
         try:
             result = runner.run_scenario(scenario, run_dir, files, stop_flag=flag, network=args.network,
-                                         external=external, compose=check_compose(args.compose, scenario.mode))
+                                         external=external, compose=check_compose(args.compose, scenario.mode),
+                                         compression=compression)
         except runner.Stop:
             print(f"stopped by signal; partial bag in {run_dir / 'bag'}", file=sys.stderr)
             return 130

@@ -1,5 +1,9 @@
 """``recorder``: every graph topic, as serialized CDR, into a rosbag2 (MCAP by default); publishes nothing.
 
+Parameter ``compression`` (``none``, ``zstd_fast``, ``zstd_small``: rosbag2's MCAP storage presets,
+:data:`~dvsa_bringup.bag.writer.COMPRESSIONS`) compresses the MCAP chunks; every reader of the
+project and any MCAP reader read them as they are.
+
 An adapter: raw subscriptions hand the CDR bytes and the receive time to :class:`ThreadedBagWriter`,
 which owns the bag (it flushes every ``flush_period`` s: a SIGKILL loses at most that plus the queue).
 The bag folder is :func:`~dvsa_bringup.runs.resolve_output`'s. A message's log time is its receive
@@ -35,7 +39,7 @@ from dvsa_common import names, qos
 from dvsa_common.rosutil import declare, run_node
 
 from .bag import TypeLibrary
-from .bag.writer import STORAGES, ThreadedBagWriter, to_bag_qos
+from .bag.writer import COMPRESSIONS, STORAGES, ThreadedBagWriter, to_bag_qos
 from .runs import resolve_output
 
 
@@ -128,10 +132,13 @@ class RecorderNode(Node):
         storage = declare(self, "storage", "mcap", "bag storage", choices=tuple(STORAGES))
         flush_period = declare(self, "flush_period", 0.5, "seconds between chunk closes/commits: "
                                "at most this much is lost on SIGKILL", minimum=0.01, maximum=60.0)
+        compression = declare(self, "compression", "none", "MCAP chunk compression (sqlite3: none only); "
+                              + "; ".join(f"{c.name}: {c.meaning}" for c in COMPRESSIONS.values()),
+                              choices=tuple(COMPRESSIONS))
         self.bag_path = resolve_output(output, runs_dir, suffix)
         connections = [(self.resolve_topic_name(spec.name), spec.msgtype, to_bag_qos(spec.offered)) for spec in TOPICS]
         self.writer = ThreadedBagWriter(self.bag_path, connections, TypeLibrary.for_graph(), storage, flush_period,
-                                        on_error=lambda msg: self.get_logger().error(msg))
+                                        on_error=lambda msg: self.get_logger().error(msg), compression=compression)
         try:
             self._subs = []
             for i, spec in enumerate(TOPICS):
@@ -155,8 +162,8 @@ class RecorderNode(Node):
         self._closed = False
         self._checked: set[int] = set()
         self.create_timer(1.0, self._check_publisher_qos)
-        self.get_logger().info(f"recording {len(TOPICS)} topics to {self.bag_path} ({storage}, "
-                               f"flush every {flush_period:g} s)")
+        self.get_logger().info(f"recording {len(TOPICS)} topics to {self.bag_path} ({storage}, compression "
+                               f"{compression}, flush every {flush_period:g} s)")
 
     def _callback(self, index: int, twins: TwinFilter | None = None, latched: bool = False) -> Callable[[bytes], None]:
         put, now = self.writer.put, time.time_ns
@@ -210,8 +217,9 @@ class RecorderNode(Node):
         self._closed = True
         written = self.writer.close()
         per_topic = ", ".join(f"{t} {n}" for t, n in written.items())
+        w = self.writer
         self._say(f"closed {self.bag_path}: {sum(written.values())} messages ({per_topic}); max queue depth "
-                  f"{self.writer.max_depth}, dropped {self.writer.dropped}, {self.writer.flushes} flushes")
+                  f"{w.max_depth}, dropped {w.dropped}, {w.flushes} flushes (longest {1e3 * w.flush_max:.1f} ms)")
 
     def _say(self, text: str) -> None:
         """Log ``text``; after SIGINT/SIGTERM the context is gone and rosout with it: print it instead."""

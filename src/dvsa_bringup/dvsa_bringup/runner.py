@@ -152,14 +152,18 @@ def sim_params(mode: str) -> dict[str, Any]:
 
 
 def start_base(graph: Graph, sup: Supervisor, mode: str, bits: int, bag: Path | None,
-               params_files: Sequence[Path], storage: str = "mcap", external: Collection[str] = ()) -> None:
+               params_files: Sequence[Path], storage: str = "mcap", external: Collection[str] = (),
+               compression: str | None = None) -> None:
     """plant, clutch_manager and recorder, each waited for; those in ``external`` run elsewhere.
 
-    ``bag`` None: no recorder (the test kit's graphs that record nothing).
+    ``bag`` None: no recorder (the test kit's graphs that record nothing). ``compression``: the
+    recorder's parameter of that name; None leaves it to the parameter files (config/dvsa.yaml).
     """
     files = [default_parameter_file(), *params_files]
     if bag is not None and "recorder" not in external:
-        graph.start("recorder", "recorder", {"output": str(bag), "storage": storage, **sim_params(mode)}, files)
+        chosen = {} if compression is None else {"compression": compression}
+        graph.start("recorder", "recorder", {"output": str(bag), "storage": storage, **chosen, **sim_params(mode)},
+                    files)
     if "plant" not in external:
         # Lockstep outruns discovery: the plant waits for its two listeners (commander and recorder).
         graph.start("plant", "plant", {"mode": mode, "initial_bits": bits, "min_subscribers": 1 + (bag is not None)},
@@ -193,20 +197,22 @@ def run_scenario(scenario: Scenario, run_dir: Path, params_files: Sequence[Path]
                  stop_flag: threading.Event | None = None, progress: Callable[[float], None] | None = None,
                  network: bool = False, external: Collection[str] = (),
                  during: Callable[[Graph, float], None] | None = None, compose: Collection[str] = (),
-                 session: Session | None = None) -> RunResult:
+                 session: Session | None = None, compression: str | None = None) -> RunResult:
     """Run ``scenario`` to its end, recording ``run_dir/bag``; every process is stopped on return.
 
     ``external``: nodes running elsewhere (not the recorder: the bag must be here to analyze).
     ``during(graph, t)``: called every wait slice with the graph time ``t`` [s] from the scenario's
     start (tests and benchmarks inject faults with it). ``compose``: nodes to run in one container
     process (``composed_nodes()``). ``session``: run on that persistent graph instead of a fresh one.
+    ``compression``: as :func:`start_base`.
     """
     if "recorder" in external:
         raise ValueError("run_scenario records its own bag: the recorder cannot be external")
     bag = run_dir / "bag"
     ctrl = registry.node_name(scenario.controller)
     with graph_for(run_dir, session, network, external, compose) as (graph, sup):
-        start_base(graph, sup, scenario.mode, scenario.bits, bag, params_files, external=external)
+        start_base(graph, sup, scenario.mode, scenario.bits, bag, params_files, external=external,
+                   compression=compression)
         files = [default_parameter_file(), *params_files]
         realtime = scenario.mode != "lockstep"
         if not realtime:
@@ -287,7 +293,8 @@ def run_identification(run_dir: Path, output: Path, params: dict[str, Any] | Non
 
 
 def run_up(controller: str, mode: str, run_dir: Path, params_files: Sequence[Path], network: bool,
-           say: Callable[[str], None], external: Collection[str] = (), compose: Collection[str] = ()) -> int:
+           say: Callable[[str], None], external: Collection[str] = (), compose: Collection[str] = (),
+           compression: str | None = None) -> int:
     """``dvsa up``: the graph until Ctrl-C or SIGTERM; a node that dies (or an external one that leaves)
     stops the rest."""
     flag = threading.Event()
@@ -295,7 +302,7 @@ def run_up(controller: str, mode: str, run_dir: Path, params_files: Sequence[Pat
     bag = run_dir / "bag"
     try:
         with Graph(run_dir / "logs", network, compose=compose) as graph, Supervisor(graph, external) as sup:
-            start_base(graph, sup, mode, 0, bag, params_files, external=external)
+            start_base(graph, sup, mode, 0, bag, params_files, external=external, compression=compression)
             ctrl = registry.node_name(controller)
             if ctrl not in external:
                 # Commands start once plant and recorder both hear them, so the bag has them all.

@@ -4,7 +4,7 @@
 - :mod:`.model`: the run as arrays (:class:`Run`, one series per topic) and the full topic names;
 - :mod:`.readers`: :func:`read_run`, with one reader per way of reading a bag behind one protocol;
 - :mod:`.writer`: :class:`ThreadedBagWriter`, the recorder's crash-safe writer, on :class:`BagWriter`
-  (rosbags' writer with one flushing storage per kind).
+  (rosbags' writer with one flushing storage per kind; MCAP chunks optionally zstd-compressed, :data:`COMPRESSIONS`).
 
 Pure: no rclpy anywhere in the package.
 """
@@ -13,12 +13,12 @@ from .model import (ACTUATOR_STATE, CLOCK, CLUTCH_STATE, DECODED, DESIRED, DIAGN
                     Message, Run, topic)
 from .readers import SALVAGE_READERS, StorageReader, locate, read_run
 from .types import OWN_MESSAGES, TypeLibrary, find_interface_msgs, interface_msg_dirs, typestore_from_definitions
-from .writer import STORAGES, BagWriter, FlushingStorage, ThreadedBagWriter, to_bag_qos
+from .writer import COMPRESSIONS, STORAGES, BagWriter, ChunkCompression, FlushingStorage, ThreadedBagWriter, to_bag_qos
 
 __all__ = [
     "ACTUATOR_STATE", "CLOCK", "CLUTCH_STATE", "DECODED", "DESIRED", "DIAGNOSTICS", "IDENTIFICATION", "JOINT_STATES",
     "REFERENCE", "TORQUE_COMMAND", "ActuatorSeries", "ClutchMessage", "Collector", "JointSeries", "Message", "Run",
     "topic", "SALVAGE_READERS", "StorageReader", "locate", "read_run", "OWN_MESSAGES", "TypeLibrary",
-    "find_interface_msgs", "interface_msg_dirs", "typestore_from_definitions", "STORAGES", "BagWriter",
-    "FlushingStorage", "ThreadedBagWriter", "to_bag_qos",
+    "find_interface_msgs", "interface_msg_dirs", "typestore_from_definitions", "COMPRESSIONS", "STORAGES",
+    "BagWriter", "ChunkCompression", "FlushingStorage", "ThreadedBagWriter", "to_bag_qos",
 ]

@@ -10,15 +10,21 @@ Flushing is per storage, behind one protocol (:class:`FlushingStorage`: rosbags'
 plus ``flush()``), registered with rosbags' ``Writer`` through its ``STORAGE_PLUGINS`` table:
 
 - :class:`McapStorage` writes MCAP with the ``mcap`` library's writer, whose public ``flush()``
-  closes the open chunk and flushes the file (rosbags' own MCAP writer has no public flush);
+  closes the open chunk and flushes the file (rosbags' own MCAP writer has no public flush); its
+  chunks are stored as they are or zstd-compressed, by one of :data:`COMPRESSIONS` (rosbag2's
+  MCAP storage presets ``zstd_fast`` and ``zstd_small``);
 - :class:`Sqlite3Storage` is rosbags' sqlite3 storage plus a commit (rosbags commits only at close).
 """
 from __future__ import annotations
 
 import queue
+import sys
 import threading
 import time
 from contextlib import suppress
+from contextvars import ContextVar
+from dataclasses import dataclass
+from functools import partial
 from importlib.metadata import version
 from pathlib import Path
 from types import TracebackType
@@ -57,25 +63,128 @@ class FlushingStorage(Protocol):
     def abort(self) -> None: ...
 
 
+@dataclass(frozen=True)
+class ChunkCompression:
+    """How :class:`McapStorage` stores its chunks: ``level`` None keeps them as they are, else zstd at ``level``.
+
+    ``chunk_size`` [B of message records] closes a chunk; the recorder's ``flush_period`` closes one
+    sooner (0.5 s of the realtime graph is ~0.2 MB), and compression works per chunk.
+    """
+
+    name: str
+    level: int | None
+    chunk_size: int
+    meaning: str
+
+
+# rosbag2_storage_mcap's storage presets of the same names (its README): zstd_fast is zstd at the mcap
+# level "Fastest" with the default chunks, zstd_small zstd at "Slowest" with 4 MiB chunks; mcap's C++
+# writer makes those zstd levels -5 and 19, and 768 KiB its default chunk. Unlike rosbag2's zstd_fast we
+# keep the chunk CRCs: they cost next to nothing at this rate and let the salvage reader refuse a torn chunk.
+COMPRESSIONS: dict[str, ChunkCompression] = {c.name: c for c in (
+    ChunkCompression("none", None, 1 << 20, "chunks stored uncompressed (1 MiB)"),
+    ChunkCompression("zstd_fast", -5, 768 << 10, "zstd level -5 in 768 KiB chunks, as rosbag2's zstd_fast preset"),
+    ChunkCompression("zstd_small", 19, 4 << 20, "zstd level 19 in 4 MiB chunks, as rosbag2's zstd_small preset"),
+)}
+
+
+def chunk_compression(storage: str, compression: str) -> ChunkCompression:
+    """The :data:`COMPRESSIONS` entry named ``compression``, valid for ``storage``.
+
+    Raises
+    ------
+    WriterOptionError : unknown ``storage`` or ``compression``, or a compression other than ``none``
+        on a storage without chunks (sqlite3).
+    """
+    if storage not in STORAGES:
+        raise WriterOptionError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+    if compression not in COMPRESSIONS:
+        raise WriterOptionError(f"compression must be one of {', '.join(COMPRESSIONS)}, got {compression!r}")
+    preset = COMPRESSIONS[compression]
+    if preset.level is not None and storage != "mcap":
+        raise WriterOptionError(f"compression {compression} compresses MCAP chunks: storage {storage} has none "
+                                "(use storage mcap, or compression none)")
+    return preset
+
+
+# The zstd level of the chunk being closed, set by McapStorage around its chunk closes (None: zstandard's default).
+_ZSTD_LEVEL: ContextVar[int | None] = ContextVar("dvsa_mcap_zstd_level", default=None)
+
+
+class _LevelledZstd:
+    """What ``mcap.writer`` calls ``zstandard`` once :func:`_use_levelled_zstd` ran.
+
+    mcap's writer (1.6.0) compresses each chunk with ``zstandard.compress(data)``, looked up in its
+    module at every chunk: always zstd level 3, no option for another, while rosbag2's presets are
+    levels. This compresses at :data:`_ZSTD_LEVEL`, set only while a :class:`McapStorage` closes a
+    chunk; every other caller (another mcap writer in the process) gets zstandard's default, as before.
+    """
+
+    def __init__(self, zstandard: Any) -> None:
+        self.zstandard = zstandard
+
+    def compress(self, data: bytes) -> bytes:
+        level = _ZSTD_LEVEL.get()
+        if level is None:
+            return cast(bytes, self.zstandard.compress(data))
+        return cast(bytes, self.zstandard.ZstdCompressor(level=level).compress(data))
+
+
+def _use_levelled_zstd() -> None:
+    """Make ``mcap.writer`` compress through :class:`_LevelledZstd` (once per process).
+
+    Raises
+    ------
+    WriterOptionError : zstandard is not installed, or this mcap no longer compresses through
+        ``mcap.writer.zstandard`` (its level could then not be set: requirements.txt pins mcap).
+    """
+    import mcap.writer
+
+    current = getattr(mcap.writer, "zstandard", False)
+    if isinstance(current, _LevelledZstd):
+        return
+    if current is None:
+        raise WriterOptionError("zstd chunk compression needs the zstandard package (requirements.txt pins it)")
+    if current is not sys.modules.get("zstandard"):
+        raise WriterOptionError(f"mcap {version('mcap')} does not compress chunks through mcap.writer.zstandard: "
+                                "the zstd level of a compression preset cannot be set (requirements.txt pins mcap)")
+    mcap.writer.zstandard = _LevelledZstd(current)
+
+
+# Bytes of an MCAP Message record besides its data: opcode 1, length 8, channel 2, sequence 4, two times 16.
+_MESSAGE_RECORD = 31
+
+
 class McapStorage:
     """rosbag2 MCAP (profile ``ros2``, ``ros2msg`` schemas, ``cdr`` channels), written by ``mcap.writer``.
 
-    The file is what rosbags' own MCAP storage writes (1 MiB uncompressed chunks, summary, the
-    ``rosbag2`` metadata record), with chunk CRCs; :meth:`flush` is ``mcap``'s public ``flush()``.
+    The file is what rosbags' own MCAP storage writes (chunks, summary, the ``rosbag2`` metadata
+    record), with chunk CRCs; :meth:`flush` is ``mcap``'s public ``flush()``. Chunks are closed here
+    (``mcap`` is told never to close one itself), at ``preset.chunk_size`` or a flush, so that one
+    place sets the zstd level of the preset. A compressed bag is what rosbag2 records with
+    ``--storage-preset-profile`` of the preset's name: metadata.yaml says no compression (it is
+    inside the storage, per chunk), and every MCAP reader decompresses it.
     """
 
-    def __init__(self, path: Path, compression: CompressionMode) -> None:
+    def __init__(self, path: Path, compression: CompressionMode,
+                 preset: ChunkCompression = COMPRESSIONS["none"]) -> None:
         from mcap.writer import CompressionType, Writer as McapWriter
 
         if compression != CompressionMode.NONE:
-            raise WriterOptionError(f"the recorder writes uncompressed MCAP, got compression {compression.name}")
+            raise WriterOptionError(f"the recorder compresses MCAP per chunk (compression {', '.join(COMPRESSIONS)}), "
+                                    f"not by rosbags' {compression.name} mode")
+        if preset.level is not None:
+            _use_levelled_zstd()
         self.path = path / f"{path.name}.mcap"
+        self.preset = preset
         self._file = self.path.open("xb")
-        self._mcap = McapWriter(self._file, chunk_size=1 << 20, compression=CompressionType.NONE)
+        self._mcap = McapWriter(self._file, chunk_size=sys.maxsize,
+                                compression=CompressionType.NONE if preset.level is None else CompressionType.ZSTD)
         self._mcap.start(profile="ros2", library=f"dvsa on mcap-{version('mcap')}, rosbags-{version('rosbags')}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[int, int] = {}  # rosbags connection id -> MCAP channel id
         self._unflushed = 0
+        self._chunk_bytes = 0
 
     def add_msgtype(self, connection: Connection) -> None:
         encoding = "ros2msg" if connection.msgdef.format == MessageDefinitionFormat.MSG else "ros2idl"
@@ -91,16 +200,27 @@ class McapStorage:
     def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
         self._mcap.add_message(self._channels[connection.id], timestamp, bytes(data), timestamp)
         self._unflushed += 1
+        self._chunk_bytes += _MESSAGE_RECORD + len(data)
+        if self._chunk_bytes > self.preset.chunk_size:
+            self._close_chunk()
+
+    def _close_chunk(self) -> None:
+        """Close the open chunk, compressed at the preset's level, and flush the file."""
+        token = _ZSTD_LEVEL.set(self.preset.level)
+        try:
+            self._mcap.flush()
+        finally:
+            _ZSTD_LEVEL.reset(token)
+        self._unflushed = self._chunk_bytes = 0
 
     def flush(self) -> bool:
         if not self._unflushed:
             return False
-        self._mcap.flush()
-        self._unflushed = 0
+        self._close_chunk()
         return True
 
     def close(self, version: int, metadata: str) -> None:
-        self._mcap.flush()  # the last chunk before the metadata record, as rosbag2 orders them
+        self._close_chunk()  # the last chunk before the metadata record, as rosbag2 orders them
         self._mcap.add_metadata("rosbag2", {"serialized_metadata": metadata})
         self._mcap.finish()
         self._file.close()
@@ -134,14 +254,21 @@ STORAGES: dict[str, tuple[StoragePlugin, type]] = {
 
 
 class BagWriter(Writer):
-    """rosbags' ``Writer`` (metadata.yaml, connections, custom data) on the flushing storages."""
+    """rosbags' ``Writer`` (metadata.yaml, connections, custom data) on the flushing storages.
+
+    ``compression``: one of :data:`COMPRESSIONS` (MCAP only; see :func:`chunk_compression`).
+    """
 
     STORAGE_PLUGINS = {plugin: cls for plugin, cls in STORAGES.values()}
 
-    def __init__(self, path: Path | str, storage: str = "mcap") -> None:
-        if storage not in STORAGES:
-            raise WriterOptionError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+    def __init__(self, path: Path | str, storage: str = "mcap", compression: str = "none") -> None:
+        preset = chunk_compression(storage, compression)
         super().__init__(path, version=9, storage_plugin=STORAGES[storage][0])
+        self.compression = preset
+        # rosbags' open() makes the storage from (path, compression mode) alone: this bag's table hands
+        # the MCAP storage its preset too.
+        self.STORAGE_PLUGINS = {**BagWriter.STORAGE_PLUGINS,
+                                StoragePlugin.MCAP: partial(McapStorage, preset=preset)}
 
     def flush(self) -> bool:
         """Flush the storage (see :meth:`FlushingStorage.flush`)."""
@@ -201,23 +328,29 @@ class ThreadedBagWriter:
     flush_period : seconds between flushes (bounds what a SIGKILL loses).
     on_error : called with a message if the writer thread fails (the rest is then dropped, counted).
     open_timeout : seconds to wait for the bag to open [s].
+    compression : one of :data:`COMPRESSIONS` (MCAP chunk compression; ``none`` for sqlite3).
+
+    Counts for the bag's custom data and benchmarks: ``flushes``, ``flush_seconds`` (their total
+    time [s]) and ``flush_max`` [s]: closing a chunk (compressing and writing it) or committing.
 
     Raises
     ------
-    WriterOptionError : unknown ``storage`` or ``flush_period`` not > 0.
+    WriterOptionError : unknown ``storage`` or ``compression``, both not valid together, or
+        ``flush_period`` not > 0.
     BagWriteError : the bag could not be opened within ``open_timeout`` (it is then closed empty).
     rosbags.rosbag2.WriterError : ``path`` exists already.
     """
 
     def __init__(self, path: Path, topics: Sequence[tuple[str, str, Qos]], library: TypeLibrary,
                  storage: str = "mcap", flush_period: float = 0.5,
-                 on_error: Callable[[str], None] | None = None, open_timeout: float = 30.0) -> None:
-        if storage not in STORAGES:
-            raise WriterOptionError(f"storage must be one of {', '.join(STORAGES)}, got {storage!r}")
+                 on_error: Callable[[str], None] | None = None, open_timeout: float = 30.0,
+                 compression: str = "none") -> None:
+        chunk_compression(storage, compression)  # refuse bad options here, before the thread starts
         if not flush_period > 0:
             raise WriterOptionError(f"flush_period must be > 0 s, got {flush_period!r}")
         self.path = Path(path)
         self.storage = storage
+        self.compression = compression
         self.flush_period = float(flush_period)
         self.topics = [t for t, _, _ in topics]
         self._specs = list(topics)
@@ -229,6 +362,8 @@ class ThreadedBagWriter:
         self.max_depth = 0
         self.dropped = 0
         self.flushes = 0
+        self.flush_seconds = 0.0
+        self.flush_max = 0.0
         self.error: str | None = None
         self._open_error: BaseException | None = None
         self._ready = threading.Event()
@@ -263,7 +398,7 @@ class ThreadedBagWriter:
             self.max_depth = depth
 
     def _open(self) -> tuple[BagWriter, list[Connection]]:
-        writer = BagWriter(self.path, self.storage)
+        writer = BagWriter(self.path, self.storage, self.compression)
         writer.open()
         try:
             lib = self._library
@@ -300,9 +435,12 @@ class ThreadedBagWriter:
                     index, log_ns, data = item
                     writer.write(connections[index], log_ns, data)
                     self.written[index] += 1
-                if time.monotonic() >= next_flush:
+                if (now := time.monotonic()) >= next_flush:
                     if writer.flush():
+                        took = time.monotonic() - now
                         self.flushes += 1
+                        self.flush_seconds += took
+                        self.flush_max = max(self.flush_max, took)
                     next_flush = time.monotonic() + self.flush_period
             except Exception as exc:  # noqa: BLE001 - disk full, ...: say so, drop the rest (counted)
                 self.error = f"writing {self.path} failed: {exc!r}"
@@ -316,6 +454,10 @@ class ThreadedBagWriter:
             writer.set_custom_data("dvsa.recorder.max_queue_depth", str(self.max_depth))
             writer.set_custom_data("dvsa.recorder.received", str(sum(self.received)))
             writer.set_custom_data("dvsa.recorder.dropped", str(self.dropped))
+            writer.set_custom_data("dvsa.recorder.compression", self.compression)
+            writer.set_custom_data("dvsa.recorder.flushes", str(self.flushes))
+            writer.set_custom_data("dvsa.recorder.flush_ms_mean", f"{1e3 * self.flush_seconds / max(self.flushes, 1):.3f}")
+            writer.set_custom_data("dvsa.recorder.flush_ms_max", f"{1e3 * self.flush_max:.3f}")
             if self.error:
                 writer.set_custom_data("dvsa.recorder.error", self.error)
             writer.close()
