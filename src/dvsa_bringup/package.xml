@@ -21,7 +21,7 @@
   <exec_depend>dvsa_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- from PyPI (setup.py install_requires, requirements.txt): rosbags, mcap, rich -->
+  <!-- from PyPI (setup.py install_requires, requirements.txt): rosbags, mcap, zstandard, rich -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -11,7 +11,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
     ],
-    install_requires=["setuptools", "numpy", "matplotlib", "pyyaml", "rosbags", "mcap", "rich"],
+    install_requires=["setuptools", "numpy", "matplotlib", "pyyaml", "rosbags", "mcap", "zstandard", "rich"],
     zip_safe=True,
     maintainer="dvsa developers",
     maintainer_email="dvsa@example.com",
