@@ -87,9 +87,16 @@ def control_rows(r: list[dict]) -> list[Row]:
     return rows
 
 
+def recording_rows(r: dict) -> list[Row]:
+    return [(f"recording {r['seconds']:.0f} s, {name}: MB/min, recorder CPU %, lost",
+             f"{c['mb_per_min']:.1f}, {c['recorder_cpu_percent']:.0f}, {c['lost_plant_to_recorder']}", "lost 0")
+            for name, c in r["choices"].items()]
+
+
 EXTRACT: dict[str, Callable[[Any], list[Row]]] = {
     "bench_plant": plant_rows, "bench_graph": graph_rows, "bench_fidelity": fidelity_rows,
-    "bench_estimator": estimator_rows, "bench_identification": identification_rows, "bench_control": control_rows}
+    "bench_estimator": estimator_rows, "bench_identification": identification_rows, "bench_control": control_rows,
+    "bench_recording": recording_rows}
 
 
 def main() -> None:
@@ -104,6 +111,7 @@ def main() -> None:
         "bench_estimator": ["--seeds", "5" if a.quick else "20"],
         "bench_identification": ["--no-sweep"] if a.quick else [],
         "bench_control": [],
+        "bench_recording": ["--seconds", "10" if a.quick else "30"],
     }
     summary: dict[str, Any] = {"when": datetime.now(timezone.utc).isoformat()}
     rows: list[tuple[str, str, str, str]] = []

@@ -115,7 +115,9 @@ def test_up_runs_until_sigint_then_stops_every_node_with_the_bag_closed(tmp_path
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
     runs = tmp_path / "runs"
-    proc = subprocess.Popen([*DVSA, "--runs", str(runs), "up", "--controller", "ctc"], cwd=tmp_path,
+    # --compression must reach the recorder: its bag says which it wrote.
+    proc = subprocess.Popen([*DVSA, "--runs", str(runs), "up", "--controller", "ctc", "--compression", "zstd_fast"],
+                            cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         lines = []
@@ -147,6 +149,7 @@ def test_up_runs_until_sigint_then_stops_every_node_with_the_bag_closed(tmp_path
     assert "[ctc_controller] WARN: reference refused" in out, out
     run = read_run(only_run(runs) / "bag")
     assert not run.truncated and len(run.joint_states) > 1000 and len(run.torque_command) > 1000
+    assert run.custom_data["dvsa.recorder.compression"] == "zstd_fast"
     assert leftover_processes(str(tmp_path)) == []
 
 
@@ -166,6 +169,9 @@ def test_a_node_that_fails_to_start_is_named_and_nothing_is_left_running(tmp_pat
     (("scenario", "smoke", "--external", "recorder"), "--external recorder is for `dvsa up` only"),
     (("up", "--controller", "lqr", "--external", "ctc_controller"),
      "--external ctc_controller but this run's controller is lqr"),
+    (("up", "--external", "recorder", "--compression", "zstd_fast"),
+     "--compression sets the recorder dvsa starts; with --external recorder start that recorder with "
+     "-p compression:=zstd_fast"),
 ])
 def test_bad_external_nodes_are_refused_before_anything_starts(tmp_path, args, message):
     result = dvsa("--runs", str(tmp_path / "runs"), *args, cwd=tmp_path, timeout=60)
