@@ -3,13 +3,18 @@
 For each choice of the recorder's ``compression`` (``none``, ``zstd_fast``, ``zstd_small``: rosbag2's
 MCAP storage presets, ``dvsa_bringup.bag.writer.COMPRESSIONS``) the 4-process realtime graph runs
 for ``--seconds`` (plant, clutch_manager, lqr_controller, recorder; a stiffness switch every second,
-as the soak) and this prints, per choice: bag MB per minute and the chunks' compression ratio, the
-recorder's CPU % and how much of it compressing the chunks takes (timed again afterwards on the
-bag's own chunks, so apart from the host's load), joint states lost plant -> recorder (target 0) and dropped by the recorder, the
-writer's worst backlog (max queue depth, and that many messages in ms at the recorded rate) and
-its chunk close time (mean / max [ms]: compressing and writing one chunk, what a flush adds to the
-write latency), beside the plant's and the controller's CPU and the states answered (compression
-must not starve the loop).
+as the soak) and this prints, per choice:
+
+- bag MB per minute and the chunks' compression ratio;
+- messages recorded per second (fewer when a loaded host keeps the controller from answering every
+  state: compare CPU per message);
+- the recorder's CPU %, and how much of it compressing the chunks takes (timed again afterwards on
+  the bag's own chunks, so apart from the host's load);
+- joint states lost plant -> recorder (target 0) and dropped by the recorder;
+- the writer's worst backlog (max queue depth, and that many messages in ms at the recorded rate)
+  and its chunk close time (mean / max [ms]: compressing and writing one chunk, what a flush adds
+  to the write latency);
+- the plant's and the controller's CPU and the states answered (compression must not starve the loop).
 
 The real graph, not a synthetic 1 kHz publisher: a compressed size depends on what the messages
 hold (states that change every step, diagnostics text), and the question is whether the recorder
@@ -77,6 +82,7 @@ def record(run_dir: Path, compression: str, seconds: float, flush_period: float)
     return {
         "compression": compression, "flush_period_s": flush_period,
         "bag_mb": r["bag_mb"], "mb_per_min": r["bag_mb"] / recorded_s * 60, **chunk_stats(bag, compression, recorded_s),
+        "messages_per_s": messages_per_s,
         "recorder_cpu_percent": r["processes"]["recorder"]["cpu_percent"],
         "plant_cpu_percent": r["processes"]["plant"]["cpu_percent"],
         "controller_cpu_percent": r["processes"]["lqr_controller"]["cpu_percent"],
@@ -95,6 +101,7 @@ COLUMNS = (  # (heading, format of one choice's figures)
     ("compression", "{compression}"),
     ("MB/min", "{mb_per_min:.2f}"),
     ("ratio", "{ratio:.2f}"),
+    ("msg/s", "{messages_per_s:.0f}"),
     ("recorder CPU %", "{recorder_cpu_percent:.1f}"),
     ("of it zstd", "{compress_cpu_percent:.2f}"),
     ("lost (target 0)", "{lost_plant_to_recorder}"),
