@@ -18,14 +18,13 @@ from .errors import BagError, RunFolderError
 from .graph import NodeDied, NodeLost, NodeStartError
 from .paper import run_paper
 from .report import to_markdown
-from .runner import controller_nodes
 from .runs import new_run_dir
 from .scenarios import MODES, ScenarioError
 from .study import add_parser as add_study_parser
 from .study import run as run_study
 
 # Nodes that --external may name: started elsewhere (another host or namespace), waited for here.
-EXTERNAL_NODES = (names.PLANT, names.CLUTCH_MANAGER, names.RECORDER, *controller_nodes())
+EXTERNAL_NODES = (names.PLANT, names.CLUTCH_MANAGER, names.RECORDER, *registry.node_names())
 
 
 class UsageError(ValueError):

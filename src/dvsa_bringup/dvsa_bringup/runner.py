@@ -44,11 +44,6 @@ class TrustWatch:
         return False
 
 
-def controller_nodes() -> tuple[str, ...]:
-    """The node names of every registered controller (``<kind>_controller``)."""
-    return tuple(registry.node_name(k) for k in registry.names())
-
-
 def start_controller(graph: Graph, kind: str, params: dict[str, Any], params_files: Sequence[Path]) -> str:
     """Start the controller of ``kind``: its own executable if it has one, else the generic ``controller``."""
     node = registry.node_name(kind)
@@ -62,7 +57,7 @@ def start_controller(graph: Graph, kind: str, params: dict[str, Any], params_fil
 
 
 # Stop order: whoever commands first, the recorder last so it keeps every message.
-STOP_ORDER = (("identifier", *controller_nodes()), ("clutch_manager", "plant"), ("recorder",))
+STOP_ORDER = (("identifier", *registry.node_names()), ("clutch_manager", "plant"), ("recorder",))
 
 
 @dataclass

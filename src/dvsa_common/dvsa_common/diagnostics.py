@@ -5,7 +5,7 @@ cores that keep them (e.g. ``dvsa_sim.latency``).
 """
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Mapping, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -18,6 +18,11 @@ def status(name: str, level: bytes, message: str, values: Mapping[str, object]) 
     """One DiagnosticStatus; values are formatted as ROS tools show them (strings)."""
     return DiagnosticStatus(level=level, name=name, message=message, hardware_id=HARDWARE_ID,
                             values=[KeyValue(key=k, value=_text(v)) for k, v in values.items()])
+
+
+def report(name: str, problems: Sequence[str], ok_message: str, values: Mapping[str, object]) -> DiagnosticStatus:
+    """WARN naming every problem ("; "-joined), or OK with ``ok_message`` when there is none."""
+    return status(name, WARN if problems else OK, "; ".join(problems) or ok_message, values)
 
 
 def array(stamp, *statuses: DiagnosticStatus) -> DiagnosticArray:

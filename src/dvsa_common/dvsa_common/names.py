@@ -22,5 +22,6 @@ PLANT = "plant"
 CLUTCH_MANAGER = "clutch_manager"
 LQR_CONTROLLER = "lqr_controller"
 CTC_CONTROLLER = "ctc_controller"
+CONTROLLER = "controller"  # the generic node, any registered kind (``-p kind:=NAME``)
 IDENTIFIER = "identifier"
 RECORDER = "recorder"

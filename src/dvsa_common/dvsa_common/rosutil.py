@@ -77,14 +77,15 @@ T = TypeVar("T")
 def declare_field(node: Node, cls: type, name: str) -> Any:
     """Declare the dataclass field ``cls.name`` as a parameter, described by the field's ``metadata``.
 
-    The metadata give its ``description`` and optional ``minimum``/``maximum`` (see
-    ``dvsa_sim.model.ActuatorParams``), so a field's default, unit and range have one source.
+    The metadata (made by :func:`dvsa_common.parameters.parameter`) give its ``description`` and
+    optional ``minimum``/``maximum``, ``choices`` and ``read_only``, so a field's default, unit and
+    range have one source.
     """
     f = {f.name: f for f in dataclasses.fields(cls)}[name]
     meta = f.metadata
     default = list(f.default) if isinstance(f.default, tuple) else f.default  # ROS arrays are lists
-    return declare(node, f.name, default, meta.get("description", f.name),
-                   minimum=meta.get("minimum"), maximum=meta.get("maximum"))
+    return declare(node, f.name, default, meta.get("description", f.name), minimum=meta.get("minimum"),
+                   maximum=meta.get("maximum"), choices=meta.get("choices"), read_only=meta.get("read_only", True))
 
 
 def declare_dataclass(node: Node, cls: type[T]) -> T:

@@ -19,10 +19,14 @@ from .trajectory import CubicTrajectory, Reference
 
 @dataclass(frozen=True)
 class Answer:
-    """The torques [T_in, T_ext] [N*m] answering one state, and the reference sampled for it."""
+    """The torques [T_in, T_ext] [N*m] answering one state, and the reference sampled for it.
+
+    ``ramping_in``: the loop's first answer, on a running plant: its torque ramps up over ``ramp_time``.
+    """
 
     torque: np.ndarray
     reference: Reference
+    ramping_in: bool = False
 
 
 class ControlLoop:
@@ -74,6 +78,11 @@ class ControlLoop:
     def joined_running_plant(self) -> bool:
         return bool(self.first_stamp_ns)
 
+    @property
+    def waiting_for_reference(self) -> bool:
+        """``require_reference`` and none arrived yet: states are not answered, nor kept for later."""
+        return self.require_reference and self.holder.trajectory is None
+
     # -- the step -----------------------------------------------------------------------------------
     def clutch_at(self, stamp_ns: int, q: np.ndarray) -> Clutch | None:
         """The plant's clutches at this stamp: its actuator_state if of this stamp, else the plan (eq. 3).
@@ -112,7 +121,7 @@ class ControlLoop:
         once they arrive. Not a zero torque: in lockstep a zero answer steps the plant, and the
         first real torque would then count as joining a running plant (the ramp).
         """
-        if self.require_reference and self.holder.trajectory is None:
+        if self.waiting_for_reference:
             return None
         clutch = self.clutch_at(stamp_ns, q)
         if clutch is None:
@@ -124,7 +133,9 @@ class ControlLoop:
         ref = self.holder.sample(t, q, self.preview_steps, self.dt)  # sampled when answered: a start of None is now
         s = self._status
         status = PlantStatus(s.watchdog_tripped, s.motor_clamped, s.load_clamped, applied)
-        return Answer(self.controller.update(t, q, ref, clutch, status) * self.ramp(stamp_ns), ref)
+        first = self.first_stamp_ns is None
+        torque = self.controller.update(t, q, ref, clutch, status) * self.ramp(stamp_ns)
+        return Answer(torque, ref, first and self.joined_running_plant and self.ramp_time > 0)
 
 
 class DuplicateFilter:

@@ -93,6 +93,11 @@ def node_name(kind: str) -> str:
     return f"{kind}_controller"
 
 
+def node_names() -> tuple[str, ...]:
+    """The node names of every registered controller (``<kind>_controller``), in registry order."""
+    return tuple(node_name(k) for k in names())
+
+
 def defaults(kind: str, realtime: bool = False) -> dict[str, Any]:
     """The design parameters of ``kind`` with their defaults (realtime ones if ``realtime``)."""
     return {p.name: p.default_for(realtime) for p in get(kind).parameters}

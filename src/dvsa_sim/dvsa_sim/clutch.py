@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Sequence
+
+from dvsa_common.stamps import to_ns
 
 from .errors import InvalidScheduleError
 from .model import check_bits
@@ -89,3 +91,9 @@ def plan_from_stamps(bits: int, since_ns: int, stamps_ns: Sequence[int], schedul
     times = [int(t) * 1e-9 for t in stamps_ns]
     schedule = validate_schedule(times, list(schedule_bits), -math.inf) if times else ()
     return ClutchPlan(now_bits, int(since_ns) * 1e-9, schedule)
+
+
+def plan_from_message(msg: Any) -> ClutchPlan:
+    """The plan of a ``dvsa_interfaces/ClutchState`` (or anything with its fields): :func:`plan_from_stamps`."""
+    return plan_from_stamps(msg.bits, to_ns(msg.stamp), [to_ns(t) for t in msg.schedule_stamps],
+                            list(msg.schedule_bits))

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from dvsa_common.parameters import parameter
 from scipy.linalg import expm
 
 from .errors import ConfigError, InvalidBitsError, UnknownJointError
@@ -22,11 +23,6 @@ N_SPRINGS = 3
 MAX_BITS = 2**N_SPRINGS - 1
 JOINTS = ("motor", "load")
 CLAMP_CHOICES = ("motor", "load", "none")
-
-
-def _param(default: Any, description: str, minimum: float | None = None, maximum: float | None = None) -> Any:
-    """A dataclass field that also describes itself as a node parameter (description, range)."""
-    return field(default=default, metadata={"description": description, "minimum": minimum, "maximum": maximum})
 
 
 @dataclass(frozen=True)
@@ -45,14 +41,14 @@ class ActuatorParams:
 
     # The metadata describe each field as a ROS parameter (dvsa_common.rosutil.declare_dataclass):
     # the plant (truth) and the controllers (nominal model) declare them from here.
-    gear_ratio: float = _param(4.0, "N, gear ratio between springs and shafts [-]", 0.0)
-    k0: float = _param(7.16, "stiffness of the smallest spring K0 [N*m/rad]", 0.0)
-    motor_inertia: float = _param(0.005, "I_m [kg*m^2]", 0.0)
-    load_inertia: float = _param(0.02, "I_L [kg*m^2]", 0.0)
-    motor_damping: float = _param(0.05, "B_m [N*m*s/rad]", 0.0)
-    load_damping: float = _param(0.1, "B_L [N*m*s/rad]", 0.0)
-    torque_limit: float = _param(35.0, "saturation of T_in and T_ext [N*m]", 0.0)
-    backlash: float = _param(0.0, "dead-zone half-width of every spring [rad] (0: linear, exact stepping)", 0.0)
+    gear_ratio: float = parameter(4.0, "N, gear ratio between springs and shafts [-]", 0.0)
+    k0: float = parameter(7.16, "stiffness of the smallest spring K0 [N*m/rad]", 0.0)
+    motor_inertia: float = parameter(0.005, "I_m [kg*m^2]", 0.0)
+    load_inertia: float = parameter(0.02, "I_L [kg*m^2]", 0.0)
+    motor_damping: float = parameter(0.05, "B_m [N*m*s/rad]", 0.0)
+    load_damping: float = parameter(0.1, "B_L [N*m*s/rad]", 0.0)
+    torque_limit: float = parameter(35.0, "saturation of T_in and T_ext [N*m]", 0.0)
+    backlash: float = parameter(0.0, "dead-zone half-width of every spring [rad] (0: linear, exact stepping)", 0.0)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -100,13 +96,13 @@ class PlantEffects:
 
     # Described as node parameters like ActuatorParams (dvsa_common.rosutil.declare_dataclass);
     # __post_init__ checks what a ROS range cannot (arrays, the open end of (0, 1]).
-    coulomb_friction: tuple[float, float] = _param(
+    coulomb_friction: tuple[float, float] = parameter(
         (0.0, 0.0), "Coulomb friction torque [motor, load] with stiction [N*m], each >= 0")
-    gear_efficiency: float = _param(
+    gear_efficiency: float = parameter(
         1.0, "efficiency eta of each planetary stage of the spring transmission, by direction of power flow, "
         "in (0, 1] [-]", 0.0, 1.0)
-    torque_lag: float = _param(0.0, "first-order time constant of the motor torque T_in [s], >= 0", 0.0)
-    torque_delay_steps: int = _param(
+    torque_lag: float = parameter(0.0, "first-order time constant of the motor torque T_in [s], >= 0", 0.0)
+    torque_delay_steps: int = parameter(
         0, "transport delay of both applied torques [whole steps], >= 0", 0, TORQUE_DELAY_STEPS_MAX)
 
     def __post_init__(self) -> None:
