@@ -17,7 +17,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from .stamps import NS_PER_S, to_ns  # noqa: F401  (re-exported: the nodes import them from here)
+from .stamps import NS_PER_S, set_ns, to_ns  # noqa: F401  (re-exported: the nodes import them from here)
 
 if TYPE_CHECKING:
     import numpy as np
@@ -29,9 +29,8 @@ def keep_dds_local() -> None:
 
 
 def from_ns(ns: int, msg: Time | None = None) -> Time:
-    msg = msg or Time()
-    msg.sec, msg.nanosec = divmod(int(ns), NS_PER_S)
-    return msg
+    """``msg`` (default: a new ``Time``) set to ``ns`` [ns since the epoch]."""
+    return set_ns(msg or Time(), ns)
 
 
 def declare(node: Node, name: str, default: Any, description: str, *,

@@ -12,3 +12,9 @@ def to_ns(stamp: Any) -> int:
     The ``int()`` keeps the sum exact when a reader hands out NumPy integers (int32 ``sec`` would wrap).
     """
     return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def set_ns(stamp: Any, ns: int) -> Any:
+    """Set ``stamp`` (a ``builtin_interfaces/Time``, or anything with ``sec`` and ``nanosec``) to ``ns``; return it."""
+    stamp.sec, stamp.nanosec = divmod(int(ns), NS_PER_S)
+    return stamp
