@@ -6,10 +6,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from dvsa_common.config import Lined, config_dir, read_yaml
+from dvsa_common.errors import ConfigError
 from dvsa_sim.clutch import validate_schedule
-from dvsa_common.config import config_dir
 from dvsa_sim.errors import DvsaInputError
 from dvsa_control import registry
 from dvsa_sim.model import JOINTS, check_bits
@@ -44,30 +43,6 @@ class Scenario:
     extra_parameters: dict[str, Any] = field(default_factory=dict)
 
 
-class _LineLoader(yaml.SafeLoader):
-    """Safe loader that remembers the line of every mapping key (for error messages)."""
-
-
-def _construct_mapping(loader: _LineLoader, node: yaml.MappingNode) -> dict:
-    mapping = _Lined()
-    for key_node, value_node in node.value:
-        key = loader.construct_object(key_node)
-        mapping[key] = loader.construct_object(value_node, deep=True)
-        mapping.lines[key] = key_node.start_mark.line + 1
-    mapping.line = node.start_mark.line + 1
-    return mapping
-
-
-class _Lined(dict):
-    def __init__(self) -> None:
-        super().__init__()
-        self.lines: dict[Any, int] = {}
-        self.line = 0
-
-
-_LineLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
-
-
 def default_scenario_file() -> Path:
     return config_dir() / "scenarios.yaml"
 
@@ -76,14 +51,10 @@ def load_file(path: str | Path | None = None) -> tuple[dict[str, Scenario], list
     """All scenarios of ``path`` by name, and the list the paper job runs."""
     path = Path(path or default_scenario_file())
     try:
-        data = yaml.load(path.read_text(), Loader=_LineLoader)  # noqa: S506 - a SafeLoader subclass
-    except OSError as exc:
-        raise ScenarioError(f"cannot read {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise ScenarioError(f"{path}{f' line {mark.line + 1}' if mark else ''}: invalid YAML: "
-                            f"{getattr(exc, 'problem', exc)}") from None
-    if not isinstance(data, _Lined) or not isinstance(data.get("scenarios"), _Lined):
+        data = read_yaml(path, lined=True)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from None
+    if not isinstance(data, Lined) or not isinstance(data.get("scenarios"), Lined):
         raise ScenarioError(f"{path}: needs a top-level 'scenarios' mapping")
     defaults = data.get("defaults") or {}
     scenarios = {}
@@ -142,11 +113,11 @@ def for_controller(scenario: Scenario, kind: str) -> Scenario:
 
 
 def _scenario(name: str, body: Any, defaults: dict, where: str) -> Scenario:
-    if not isinstance(body, _Lined):
+    if not isinstance(body, Lined):
         raise ScenarioError(f"{where}: must be a mapping")
 
     def at(key: str) -> str:
-        return f"{where}, key {key!r} (line {body.lines.get(key, body.line)})"
+        return f"{where}, key {key!r} (line {body.line_of(key)})"
 
     allowed = {"controller", "mode", "duration", "stiffness", "trajectory", "description", "section", "parameters"}
     for key in body:

@@ -30,19 +30,54 @@ def default_parameter_file() -> Path:
     return config_dir() / "dvsa.yaml"
 
 
-def read_yaml(path: str | os.PathLike[str]) -> Any:
-    """``yaml.safe_load`` of ``path`` with errors that name the file and the line."""
+class Lined(dict):
+    """A YAML mapping that knows its own line and each key's line (1-based), for error messages."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.line = 0
+        self.lines: dict[Any, int] = {}
+
+    def line_of(self, key: Any) -> int:
+        """The line of ``key``, else (a key not in the file) the mapping's own."""
+        return self.lines.get(key, self.line)
+
+
+class _LinedLoader(yaml.SafeLoader):
+    """Safe loader whose mappings are :class:`Lined`."""
+
+
+def _lined_mapping(loader: _LinedLoader, node: yaml.MappingNode) -> Lined:
+    mapping = Lined()
+    mapping.line = node.start_mark.line + 1
+    for key_node, value_node in node.value:
+        key = loader.construct_object(key_node)
+        mapping[key] = loader.construct_object(value_node, deep=True)
+        mapping.lines[key] = key_node.start_mark.line + 1
+    return mapping
+
+
+_LinedLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _lined_mapping)
+
+
+def read_yaml(path: str | os.PathLike[str], *, lined: bool = False, what: str = "") -> Any:
+    """``yaml.safe_load`` of ``path``, with errors (ConfigError) that name the file and the line.
+
+    ``lined``: every mapping is a :class:`Lined` (it knows the lines of its keys), for a reader
+    whose own errors name the line (scenario and study files). ``what`` names the file in the
+    "cannot read" error (e.g. ``"study file"``).
+    """
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as exc:
-        raise ConfigError(f"cannot read {path}: {exc.strerror}") from None
+        raise ConfigError(f"cannot read {what + ' ' if what else ''}{path}: {exc.strerror}") from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_LinedLoader if lined else yaml.SafeLoader)  # noqa: S506 - safe loaders
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
+        raise ConfigError(f"{path}{where}: invalid YAML: {getattr(exc, 'problem', exc)}") from None
 
 
 def node_parameters(path: str | os.PathLike[str], node: str, namespace: str = NAMESPACE) -> dict[str, Any]:

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
+from dvsa_common.config import Lined, read_yaml
+from dvsa_common.errors import ConfigError
 from dvsa_control import registry
 from dvsa_control.registry import make_controller
 from dvsa_sim.config import load_actuator_params
@@ -102,34 +103,12 @@ class Study:
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=repr).encode()).hexdigest()[:16]
 
 
-class _Loader(yaml.SafeLoader):
-    """Safe loader whose mappings remember each key's line."""
-
-
-class Lined(dict):
-    line = 0
-    lines: dict
-
-
-def _mapping(loader: _Loader, node: yaml.MappingNode) -> Lined:
-    out = Lined()
-    out.lines, out.line = {}, node.start_mark.line + 1
-    for k, v in node.value:
-        key = loader.construct_object(k)
-        out[key] = loader.construct_object(v, deep=True)
-        out.lines[key] = k.start_mark.line + 1
-    return out
-
-
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
-
-
 class _Where:
     def __init__(self, path: Path) -> None:
         self.path = path
 
     def __call__(self, mapping: Any, key: str, what: str) -> StudyError:
-        line = getattr(mapping, "lines", {}).get(key, getattr(mapping, "line", 0))
+        line = mapping.line_of(key) if isinstance(mapping, Lined) else 0
         return StudyError(f"{self.path} line {line}, key {key!r}: {what}")
 
 
@@ -137,13 +116,9 @@ def load(path: str | Path) -> Study:
     """Parse and validate a study file; raise StudyError naming key, line and what is valid."""
     path = Path(path)
     try:
-        data = yaml.load(path.read_text(), Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
-    except OSError as exc:
-        raise StudyError(f"cannot read study file {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise StudyError(f"{path}{f' line {mark.line + 1}' if mark else ''}: invalid YAML: "
-                         f"{getattr(exc, 'problem', exc)}") from None
+        data = read_yaml(path, lined=True, what="study file")
+    except ConfigError as exc:
+        raise StudyError(str(exc)) from None
     at = _Where(path)
     if not isinstance(data, Lined):
         raise StudyError(f"{path}: a study file is a mapping with keys {', '.join(TOP_KEYS)}")
