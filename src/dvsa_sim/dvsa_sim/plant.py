@@ -129,6 +129,13 @@ class Plant:
         """Lockstep: the waiting state is the last one (``end_ns``): commands answering it do not step."""
         return self.lockstep and self.end_ns > 0 and self.stamp_ns + self.dt_ns // 2 >= self.end_ns
 
+    def set_end(self, end_ns: int) -> bool:
+        """Lockstep: hold at the first stamp >= ``end_ns`` [ns] (0: never). True when this releases the
+        state held so far: its answer was taken without stepping, so it must be asked for again."""
+        held = self.at_end
+        self.end_ns = int(end_ns)
+        return held and not self.at_end
+
     def start(self, stamp_ns: int) -> None:
         """Set the graph time of the current state (realtime: the wall clock at start)."""
         self.stamp_ns = int(stamp_ns)
