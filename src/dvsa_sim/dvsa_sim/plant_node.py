@@ -40,14 +40,14 @@ class PlantNode(Node):
         kwargs.setdefault("namespace", names.NAMESPACE)
         super().__init__(names.PLANT, **kwargs)
         config = plant_params.declare_all(self)
-        settings = config.settings
-        self.mode, self.max_catch_up, self.min_subscribers = settings.mode, settings.max_catch_up, settings.min_subscribers
+        s = config.settings
+        self.mode, self.max_catch_up, self.min_subscribers = s.mode, s.max_catch_up, s.min_subscribers
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.plant = plant_params.make_plant(config)
         self.actuator = self.plant.actuator
         self._lock = threading.RLock()
         self.rejected = 0
-        self.watch = LockstepWatch(self.ANNOUNCE_PERIOD, settings.lockstep_timeout, time.monotonic())
+        self.watch = LockstepWatch(self.ANNOUNCE_PERIOD, s.lockstep_timeout, time.monotonic())
         self._command_publishers = 0
 
         self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
