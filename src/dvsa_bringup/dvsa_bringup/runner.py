@@ -48,11 +48,6 @@ class TrustWatch:
         return False
 
 
-def controller_nodes() -> tuple[str, ...]:
-    """The node names of every registered controller (``<kind>_controller``)."""
-    return tuple(registry.node_name(k) for k in registry.names())
-
-
 def composed_nodes(option: str | None) -> tuple[str, ...]:
     """The nodes ``--compose [nodes|all]`` loads into one container (none for None): plant, clutch
     manager, identifier and every registered controller; with ``all`` the recorder too (by default
@@ -61,7 +56,7 @@ def composed_nodes(option: str | None) -> tuple[str, ...]:
         return ()
     if option not in ("nodes", "all"):
         raise ValueError(f"compose must be 'nodes' or 'all', got {option!r}")
-    return ("plant", "clutch_manager", "identifier", *controller_nodes(), *(("recorder",) if option == "all" else ()))
+    return ("plant", "clutch_manager", "identifier", *registry.node_names(), *(("recorder",) if option == "all" else ()))
 
 
 class Session:
@@ -122,7 +117,7 @@ def start_controller(graph: Graph, kind: str, params: dict[str, Any], params_fil
 
 
 # Stop order: whoever commands first, the recorder last so it keeps every message.
-STOP_ORDER = (("identifier", *controller_nodes()), ("clutch_manager", "plant"), ("recorder",))
+STOP_ORDER = (("identifier", *registry.node_names()), ("clutch_manager", "plant"), ("recorder",))
 
 
 @dataclass
