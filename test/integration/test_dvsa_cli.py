@@ -167,6 +167,8 @@ def test_a_node_that_fails_to_start_is_named_and_nothing_is_left_running(tmp_pat
      "--external 'planet' is not a node dvsa starts; valid: plant, clutch_manager, recorder, "
      + ", ".join(registry.node_name(k) for k in registry.names())),
     (("scenario", "smoke", "--external", "recorder"), "--external recorder is for `dvsa up` only"),
+    (("scenario", "smoke", "--compose", "nodes"), "--compose nodes is for realtime runs"),
+    (("paper", "--compose", "nodes"), "--compose nodes is for realtime runs"),
     (("up", "--controller", "lqr", "--external", "ctc_controller"),
      "--external ctc_controller but this run's controller is lqr"),
     (("up", "--external", "recorder", "--compression", "zstd_fast"),

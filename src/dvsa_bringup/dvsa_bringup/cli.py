@@ -186,6 +186,7 @@ def dispatch(args: argparse.Namespace) -> int:
         external = check_external(args.external, scenario.controller, "scenario")
         compression = check_compression(args.compression, external)
         files = [*profile_file(args.profile), *(check_file(f) for f in args.params_file)]
+        compose = check_compose(args.compose, scenario.mode)
         run_dir = new_run_dir(args.runs, scenario.name)
         elsewhere = f"; external: {', '.join(external)}" if external else ""
         profile = f", profile {args.profile}" if args.profile else ""
@@ -195,7 +196,7 @@ def dispatch(args: argparse.Namespace) -> int:
         restore = runner.on_signals(flag)
         try:
             result = runner.run_scenario(scenario, run_dir, files, stop_flag=flag, network=args.network,
-                                         external=external, compose=check_compose(args.compose, scenario.mode),
+                                         external=external, compose=compose,
                                          compression=compression)
         except runner.Stop:
             print(f"stopped by signal; partial bag in {run_dir / 'bag'}", file=sys.stderr)
