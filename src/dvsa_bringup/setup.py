@@ -19,7 +19,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "dvsa = dvsa_bringup.cli:main",
+            "dvsa = dvsa_bringup.command:main",
             "recorder = dvsa_bringup.recorder_node:main",
             "dvsa_container = dvsa_bringup.container:main",
         ],

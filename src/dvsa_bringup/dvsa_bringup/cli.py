@@ -1,4 +1,4 @@
-"""``dvsa``: bring the graph up, run a scenario, reproduce the paper, analyze a bag."""
+"""``dvsa``: bring the graph up, run a scenario, reproduce the paper, analyze a bag, drive a running graph."""
 from __future__ import annotations
 
 import argparse
@@ -12,7 +12,7 @@ from dvsa_common.config import config_dir
 from dvsa_common.rosutil import keep_dds_local
 from dvsa_control import registry
 
-from . import runner, scenarios
+from . import runner, scenarios, shell
 from .analysis import add_window_options, analyze, trust_line, window_options
 from .bag.writer import COMPRESSIONS
 from .errors import BagError, RunFolderError
@@ -34,7 +34,7 @@ class UsageError(ValueError):
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dvsa", description=__doc__)
-    p.add_argument("--runs", type=Path, default=Path("runs"), help="folder for run outputs (default: ./runs)")
+    shell.add_runs_option(p)
     sub = p.add_subparsers(dest="command", required=True)
     up = sub.add_parser("up", help="start plant, clutch_manager, a controller and the recorder until Ctrl-C")
     up.add_argument("--controller", default="lqr", help=f"a registered controller: {', '.join(registry.names())}")
@@ -71,6 +71,7 @@ def parser() -> argparse.ArgumentParser:
     an.add_argument("--out", type=Path, default=None, help="where to write metrics.json and figures")
     add_window_options(an)
     add_study_parser(sub)
+    shell.add_parsers(sub)  # the verbs on a running graph (dvsa_bringup.command runs them without this module)
     return p
 
 
@@ -168,6 +169,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def dispatch(args: argparse.Namespace) -> int:
+    if args.command in shell.VERBS:
+        return shell.run(args)
     if args.command == "up":
         if args.controller not in registry.names():
             raise UsageError(f"unknown controller {args.controller!r}; registered: {', '.join(registry.names())}")

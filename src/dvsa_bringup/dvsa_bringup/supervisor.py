@@ -19,7 +19,7 @@ from dvsa_common import names, qos, service
 from dvsa_sim.model import JOINTS
 from dvsa_common.rosutil import from_ns, make_executor, to_ns
 
-from .graph import Graph, NodeLost, NodeStartError, wait_for
+from .graph import Graph, NodeLost, NodeStartError, dds_environment, wait_for
 from .scenarios import Scenario
 
 
@@ -47,7 +47,10 @@ class Supervisor:
 
     EXTERNAL_CHECK_PERIOD = 1.0  # wall s between checks that the external nodes are still there
 
-    def __init__(self, graph: Graph, external: Iterable[str] = ()) -> None:
+    def __init__(self, graph: Graph | None, external: Iterable[str] = (), name: str = "dvsa_orchestrator",
+                 network: bool = False) -> None:
+        # graph None: a graph started elsewhere (the shell verbs, dvsa_bringup.shell); ``network`` then
+        # says how far to discover, as --network does for the nodes dvsa starts.
         self.graph = graph
         self.external = frozenset(external)
         self._watched: set[str] = set()
@@ -56,12 +59,13 @@ class Supervisor:
         # rcl (at init) and Fast DDS (at the first node's participant) read these: the orchestrator's
         # node discovers as far as the nodes it starts (SUBNET with --network), not the LOCALHOST
         # default of the dvsa command.
-        with environment(graph.dds_env):
+        with environment(graph.dds_env if graph is not None else dds_environment(network)):
             rclpy.init(context=self.context, args=[])
-            self.node = Node("dvsa_orchestrator", namespace=names.NAMESPACE, context=self.context)
+            self.node = Node(name, namespace=names.NAMESPACE, context=self.context)
         self.executor = make_executor(self.context)
         self.executor.add_node(self.node)
         self.sim_time = -1.0
+        self.actuator_state: ActuatorState | None = None  # the newest
         self.results: list[IdentificationResult] = []
         self._clients: dict[str, Any] = {}
         # newest /diagnostics values per status name, e.g. "/dvsa/plant" -> {"step": "1234", ...}
@@ -91,11 +95,13 @@ class Supervisor:
 
     def _on_state(self, msg: ActuatorState) -> None:
         self.sim_time = to_ns(msg.header.stamp) * 1e-9
+        self.actuator_state = msg
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for st in msg.status:
             self.diagnostics[st.name] = {kv.key: kv.value for kv in st.values} | {
-                "_message": st.message, "_stamp_ns": str(to_ns(msg.header.stamp))}
+                "_message": st.message, "_level": str(int.from_bytes(st.level, "little")),
+                "_stamp_ns": str(to_ns(msg.header.stamp))}
 
     def diagnostic(self, node: str, key: str) -> float:
         """The newest value of ``key`` in ``node``'s status as a number (NaN if not seen yet)."""
@@ -173,10 +179,15 @@ class Supervisor:
             raise NodeStartError(f"/dvsa/{node} refused {name} = {value!r}: {reason}")
 
     # -- services -------------------------------------------------------------------------------
-    def call(self, srv_type: Any, name: str, timeout: float = 15.0, **fields: Any) -> Any:
-        client = self._clients.get(name)  # one client per service, kept (dvsa_common.service)
+    def client(self, srv_type: Any, name: str) -> Any:
+        """The client of service ``/dvsa/<name>``: one per service, kept (dvsa_common.service)."""
+        client = self._clients.get(name)
         if client is None:
             client = self._clients[name] = self.node.create_client(srv_type, name)
+        return client
+
+    def call(self, srv_type: Any, name: str, timeout: float = 15.0, **fields: Any) -> Any:
+        client = self.client(srv_type, name)
 
         def wait(condition: Any, limit: float) -> bool:  # raises NodeStartError, naming the graph's state
             self.wait(condition, limit, f"an answer from /dvsa/{name}" if condition != client.service_is_ready
@@ -187,6 +198,11 @@ class Supervisor:
             return service.call(client, srv_type.Request(**fields), timeout, wait)
         except service.ServiceRefused as exc:
             raise NodeStartError(f"/dvsa/{name} refused: {exc.reply.message}") from None
+
+    @property
+    def reference_publisher(self) -> Any:
+        """The latched ``reference`` publisher (what :meth:`prepare` sends on)."""
+        return self._reference_pub
 
     def now(self) -> float:
         return self.node.get_clock().now().nanoseconds * 1e-9

@@ -189,8 +189,9 @@ def close_node(node: Node) -> None:
     node.destroy_node()
 
 
-def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """Entry point body for a console script: init, build the node, spin until SIGINT/SIGTERM.
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None,
+             until: Callable[[], bool] = lambda: False) -> int:
+    """Entry point body for a console script: init, build the node, spin until SIGINT/SIGTERM (or ``until()``).
 
     On SIGINT or SIGTERM the spin ends and the node closes, flushes (bounded) and is destroyed
     before rclpy shuts down (``stop_on_signals``).
@@ -205,7 +206,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         apply_cpu_affinity(node)
         executor = make_executor()
         executor.add_node(node)
-        spin_until_shutdown(executor, stop.is_set)
+        spin_until_shutdown(executor, lambda: stop.is_set() or until())
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - a node that cannot start says why and exits non-zero

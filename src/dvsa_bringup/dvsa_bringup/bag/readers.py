@@ -68,8 +68,9 @@ class McapChunkReader:
     suffix = ".mcap"
     complete = False
 
-    def __init__(self, file: Path) -> None:
+    def __init__(self, file: Path, decoded: frozenset[str] = DECODED) -> None:
         self.file = file
+        self.decoded = decoded  # topics to deserialize; the others are yielded with None (counted only)
 
     def messages(self, reasons: list[str]) -> Iterator[Message]:
         from mcap.records import Channel, Chunk, Message as McapMessage, Schema
@@ -113,7 +114,7 @@ class McapChunkReader:
                         schema = schemas.get(ch.schema_id)
                         if schema is None:
                             continue
-                        if ch.topic not in DECODED:
+                        if ch.topic not in self.decoded:
                             yield ch.topic, schema.name, int(rec.log_time), None
                             continue
                         if schema.id not in stores:
@@ -132,8 +133,9 @@ class Sqlite3RowReader:
     suffix = ".db3"
     complete = False
 
-    def __init__(self, file: Path) -> None:
+    def __init__(self, file: Path, decoded: frozenset[str] = DECODED) -> None:
         self.file = file
+        self.decoded = decoded  # topics to deserialize; the others are yielded with None (counted only)
 
     def messages(self, reasons: list[str]) -> Iterator[Message]:
         file = self.file
@@ -154,7 +156,7 @@ class Sqlite3RowReader:
             for topic_id, log_ns, data in conn.execute(
                     "SELECT topic_id, timestamp, data FROM messages ORDER BY timestamp"):
                 name, msgtype = topics[topic_id]
-                yield name, msgtype, int(log_ns), store.deserialize_cdr(data, msgtype) if name in DECODED else None
+                yield name, msgtype, int(log_ns), store.deserialize_cdr(data, msgtype) if name in self.decoded else None
         finally:
             conn.close()
 
@@ -163,7 +165,8 @@ class Sqlite3RowReader:
 
 
 # Salvage readers by storage kind (rosbag2's storage identifier), and the kind of each file suffix.
-SALVAGE_READERS: dict[str, Callable[[Path], StorageReader]] = {
+# Each is built as ``reader(file, decoded=...)``: ``decoded`` the topics to deserialize (bag info: none).
+SALVAGE_READERS: dict[str, Callable[..., StorageReader]] = {
     McapChunkReader.kind: McapChunkReader, Sqlite3RowReader.kind: Sqlite3RowReader}
 SUFFIXES = {McapChunkReader.suffix: McapChunkReader.kind, Sqlite3RowReader.suffix: Sqlite3RowReader.kind}
 
