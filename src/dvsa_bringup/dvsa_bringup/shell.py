@@ -28,7 +28,7 @@ from dvsa_common import names, qos, service
 from dvsa_common.rosutil import keep_dds_local, run_node
 
 from . import verbs
-from .bag import bag_info
+from .bag import STORAGES, bag_info
 from .errors import BagError, RunFolderError
 from .graph import dds_environment
 from .recorder_node import RecorderNode
@@ -92,7 +92,7 @@ def add_parsers(sub: Any) -> None:
     rec.add_argument("--output", type=Path, default=None, metavar="DIR",
                      help="the new bag folder (default: <runs>/<UTC time>_record/bag)")
     rec.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S wall seconds")
-    rec.add_argument("--storage", default="mcap", help="the recorder's storage: mcap (default) or sqlite3")
+    rec.add_argument("--storage", default="mcap", choices=tuple(STORAGES), help="the recorder's storage (default mcap)")
     bag = verb(sub, "bag", "inspect a bag", graph=False)
     verb(bag.add_subparsers(dest="action", required=True), "info",
          "files, storage, duration, topics with types and counts (as ros2 bag info)", graph=False).add_argument(
@@ -295,8 +295,8 @@ def record(s: Session, args: argparse.Namespace) -> None:
         bag = resolve_output(str(args.output or ""), str(args.runs), "record")
     except (BagError, RunFolderError) as exc:
         raise verbs.VerbUsageError(str(exc)) from None
-    if network := args.network:
-        os.environ.update(dds_environment(network))
+    if args.network:  # rcl reads it at init, in run_node
+        os.environ.update(dds_environment(network=True))
     end: list[float] = []
 
     def recorder() -> RecorderNode:
