@@ -1,12 +1,15 @@
 """The shell verbs against a running graph, each as a separate ``dvsa`` process, as a user types them.
 
-One realtime ``dvsa up`` for the module. Verbs that do not depend on each other run side by side
-(each waits mostly for discovery), so the module stays within a few dozen seconds.
+The graph is started by hand for the module (plant, clutch_manager, lqr_controller in realtime:
+no recorder or orchestrator beside them, which would only cost CPU here). Verbs that do not depend
+on each other run side by side (each waits mostly for discovery). Bad arguments, which need no
+graph, are tested in-process (test/unit/test_verbs.py).
 """
 from __future__ import annotations
 
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -16,10 +19,10 @@ from typing import Iterator
 import pytest
 
 from conftest import DOMAIN_ID
+from dvsa_common.config import default_parameter_file
 
 DVSA = [sys.executable, "-m", "dvsa_bringup"]
-START = 240.0  # s: dvsa up on a loaded 2-core host
-WAIT = "30"  # --timeout of the verbs that must find the graph (bounded; generous for a loaded host)
+WAIT = "60"  # --timeout of the verbs that must find the graph (bounded; the first ones wait for it to start)
 # Another domain with nothing on it: only verbs that read, or ask what every graph refuses, go there.
 EMPTY_DOMAIN = next(d for d in (64, 63, 62, 61) if d != DOMAIN_ID)
 
@@ -52,25 +55,27 @@ def ok(result: subprocess.CompletedProcess) -> str:
 
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
-    """``dvsa up --controller lqr`` (realtime) until the module ends; yields its work folder."""
+    """plant, clutch_manager and lqr_controller, as a user starts them by hand, until the module ends.
+
+    Yields a work folder; the first verbs wait (--timeout) for the graph to come up."""
     root = tmp_path_factory.mktemp("verbs")
-    log = root / "up.log"
-    with open(log, "w") as out:
-        proc = subprocess.Popen([*DVSA, "--runs", str(root / "runs"), "up", "--controller", "lqr"], cwd=root,
-                                stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    procs = []
+    for exe in ("plant", "clutch_manager", "lqr_controller"):
+        with open(root / f"{exe}.log", "w") as log:
+            procs.append(subprocess.Popen(
+                [str(Path(sys.executable).parent / exe), "--ros-args", "--params-file", str(default_parameter_file())],
+                stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True))
     try:
-        deadline = time.monotonic() + START
-        while "graph up" not in log.read_text() and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert "graph up" in log.read_text(), log.read_text()
         yield root
     finally:
-        proc.send_signal(2)  # SIGINT: Ctrl-C
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
+        for proc in reversed(procs):
+            proc.send_signal(signal.SIGINT)  # Ctrl-C
+        for proc in procs:
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
 
 
 def test_changes_show_in_the_state(graph: Path) -> None:
@@ -105,24 +110,17 @@ def test_changes_show_in_the_state(graph: Path) -> None:
 
 
 def test_a_refused_request_prints_the_nodes_reason_and_exits_1(graph: Path) -> None:
-    bad = graph / "bad.yaml"
-    bad.write_text("joint_names: [motor, elbow]\npoints:\n  - positions: [0.1, 0.1]\n    time_from_start: 1.0\n")
     refused = {
-        ("stiffness", "set", "9"): "/dvsa/clutch_manager/set_stiffness: bits must be in 0..7 (3 springs), got 9",
-        ("stiffness", "schedule", "3@0.5", "7@0.2", "--relative"): "times must be strictly increasing",
+        ("stiffness", "set", "9"): "/dvsa/clutch_manager/set_stiffness: bits must be in 0..7 (3 springs), got 9; bits stay",
+        ("stiffness", "schedule", "3@0.5", "7@0.2", "--relative"):
+            "/dvsa/clutch_manager/schedule_stiffness: times must be strictly increasing",
         ("clamp", "elbow"): "/dvsa/plant/clamp: unknown joint 'elbow': expected one of motor, load, none",
         ("reset", "--to", "nan", "0"): "/dvsa/plant/reset: position must be finite",
-        ("reference", str(bad)): "the controllers refuse this reference: unknown joints ['elbow']",
     }
-    usage = {("stiffness", "set", "300"): "bits 300: must be 0..7",
-             ("reference", "--to", "1", "1"): "--to needs --over S",
-             ("bag", "info", str(graph / "nothing")): "does not exist"}
-    results = dvsa(*[(*c, "--timeout", WAIT) if c[0] != "bag" else c for c in [*refused, *usage]])
-    for (command, reason), result in zip([*refused.items(), *usage.items()], results):
-        assert result.returncode == (1 if command in refused else 2), (command, result.stdout, result.stderr)
-        assert reason in result.stderr, (command, result.stderr)
-    refused_reply = results[0].stderr
-    assert refused_reply.startswith("dvsa stiffness set: refused: ") and "bits stay" in refused_reply
+    for (command, reason), result in zip(refused.items(), dvsa(*[(*c, "--timeout", WAIT) for c in refused])):
+        assert result.returncode == 1, (command, result.stdout, result.stderr)
+        label = " ".join(command[:2] if command[0] == "stiffness" else command[:1])
+        assert result.stderr.startswith(f"dvsa {label}: refused: {reason}"), (command, result.stderr)
 
 
 def test_diagnostics_and_a_recording_with_its_info(graph: Path) -> None:

@@ -19,6 +19,11 @@ def test_switches_are_bits_at_times_absolute_or_from_now():
     assert verbs.schedule(["3@2", "5@1", "9@3"]) == ([2.0, 1.0, 3.0], [3, 5, 9])
 
 
+def test_relative_switches_count_from_the_clock_the_clutch_manager_reads():
+    assert verbs.graph_now(12.5, 1_797_355_733.0) == 12.5  # lockstep: the plant's /clock
+    assert verbs.graph_now(1_797_355_732.1, 1_797_355_733.0) == 1_797_355_733.0  # realtime: the system clock
+
+
 @pytest.mark.parametrize("bad", ["7", "x@1", "7@", "@1", "7@1s", "300@1"])
 def test_a_malformed_switch_is_a_usage_error(bad):
     with pytest.raises(verbs.VerbUsageError, match="BITS@TIME") as info:
@@ -132,3 +137,30 @@ def test_bag_info_reads_as_ros2_bag_info():
     (["up"], False), (["--help"], False), ([], False), (["--runs", "r", "scenario", "smoke"], False)])
 def test_the_console_script_sends_verbs_down_the_light_path(argv, verb):
     assert is_verb(argv) is verb
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["stiffness", "set", "300"], "bits 300: must be 0..7"),
+    (["stiffness", "schedule", "7@soon"], "switch '7@soon': expected BITS@TIME"),
+    (["reference", "--to", "1", "1"], "--to needs --over S"),
+    (["reference", "--to", "1", "1", "--over", "-1"], "--over -1: must be > 0 s"),
+    (["state", "--follow", "--rate", "0"], "--rate 0: must be > 0 Hz"),
+    (["clamp", "motor", "--timeout", "0"], "--timeout 0: must be > 0 s"),
+    (["bag", "info", "no/such/bag"], "does not exist"),
+])
+def test_bad_arguments_exit_2_before_anything_waits_for_a_graph(argv, message, capsys):
+    from dvsa_bringup import shell
+
+    assert shell.main(argv) == verbs.EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.startswith(f"dvsa {argv[0]}") and message in err, err
+
+
+def test_a_reference_the_controllers_would_refuse_is_not_sent(tmp_path, capsys):
+    from dvsa_bringup import shell
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("joint_names: [motor, elbow]\npoints:\n  - {positions: [0.1, 0.1], time_from_start: 1.0}\n")
+    assert shell.main(["reference", str(bad)]) == verbs.EXIT_REFUSED
+    assert ("dvsa reference: refused: the controllers refuse this reference: unknown joints ['elbow']: only "
+            "['motor', 'load'] exist; not sent") in capsys.readouterr().err

@@ -39,7 +39,8 @@ VERBS = ("stiffness", "clamp", "release", "reset", "reference", "state", "diagno
 DEFAULT_TIMEOUT = 5.0  # s: discovery on a loaded 2-core host took up to 3 s here
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's node name of an endpoint whose node is not discovered yet
 DESIRED_GRACE = 2.0  # s: how long `dvsa state` waits for controller/desired with no sign of a controller
-FOLLOW_HEADER_EVERY = 25  # rows of ``state --follow`` between repeated headers
+FOLLOW_HEADER_EVERY = 25
+DIAGNOSTICS_PERIOD = 1.2  # s: a little more than the nodes' 1 s between statuses  # rows of ``state --follow`` between repeated headers
 
 
 def add_runs_option(p: argparse.ArgumentParser) -> None:
@@ -103,8 +104,6 @@ class Session:
     """dvsa's node on someone else's graph, for one verb: every wait bounded by ``timeout`` [wall s]."""
 
     def __init__(self, timeout: float, network: bool) -> None:
-        if not timeout > 0:
-            raise verbs.VerbUsageError(f"--timeout {timeout:g}: must be > 0 s")
         self.timeout, self.network = timeout, network
         self.sup = Supervisor(None, name=f"dvsa_cli_{os.getpid()}", network=network)
         self.node = self.sup.node
@@ -153,6 +152,13 @@ class Session:
         self.node.create_subscription(msg_type, topic, keep, qos.STREAM, raw=True)
         return lambda: deserialize_message(latest[0], msg_type) if latest[0] else None
 
+    @staticmethod
+    def node_names(endpoints: Any) -> set[str]:
+        """The full names of the nodes of ``endpoints`` (TopicEndpointInfo), e.g. ``/dvsa/plant``.
+
+        Until a node's discovery info arrives its endpoints carry placeholder names: left out."""
+        return {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in endpoints if i.node_name != UNKNOWN_NODE}
+
     def close(self) -> None:
         """End the node (idempotent)."""
         if self.sup is not None:
@@ -164,18 +170,18 @@ def _say(text: str) -> None:
     print(text, flush=True)
 
 
-def stiffness(s: Session, args: argparse.Namespace) -> None:
-    if args.action == "set":
-        reply = s.call(SetStiffness, names.SET_STIFFNESS, bits=verbs.check_bits_field(args.bits))
-        _say(f"{names.NAMESPACE}/{names.SET_STIFFNESS}: {reply.message}")
-        return
+def set_stiffness(s: Session, bits: int) -> None:
+    reply = s.call(SetStiffness, names.SET_STIFFNESS, bits=bits)
+    _say(f"{names.NAMESPACE}/{names.SET_STIFFNESS}: {reply.message}")
+
+
+def schedule_stiffness(s: Session, switches: Sequence[str], relative: bool) -> None:
     now = None
-    if args.relative:
-        verbs.schedule(args.switches)  # refuse a malformed switch before waiting for the graph
+    if relative:
         s.need(lambda: s.sup.actuator_state is not None, f"topic {names.NAMESPACE}/{names.ACTUATOR_STATE} "
-               "(the plant's state: the graph time the switches are relative to)")
-        now = s.sup.sim_time
-    times, bits = verbs.schedule(args.switches, now)
+               "(the plant's state: which clock the graph runs on)")
+        now = verbs.graph_now(s.sup.sim_time, time.time())
+    times, bits = verbs.schedule(switches, now)
     reply = s.call(ScheduleStiffness, names.SCHEDULE_STIFFNESS, times=times, bits=bits)
     since = f" (graph time now {verbs.format_stamp(int(round(now * 1e9)))})" if now is not None else ""
     _say(f"{names.NAMESPACE}/{names.SCHEDULE_STIFFNESS}: {reply.message}{since}")
@@ -186,9 +192,7 @@ def clamp(s: Session, joint: str) -> None:
     _say(f"{names.NAMESPACE}/{names.CLAMP}: {reply.message}")
 
 
-def reset(s: Session, args: argparse.Namespace) -> None:
-    position = [math.radians(a) for a in args.to]
-    velocity = [math.radians(v) for v in args.velocity] if args.velocity is not None else []
+def reset(s: Session, position: list[float], velocity: list[float]) -> None:
     reply = s.call(ResetState, names.RESET, position=position, velocity=velocity)
     _say(f"{names.NAMESPACE}/{names.RESET}: {reply.message}")
 
@@ -224,13 +228,9 @@ def reference(s: Session, traj: verbs.Trajectory) -> None:
     topic = f"{names.NAMESPACE}/{names.REFERENCE}"
     pub = s.sup.reference_publisher
 
-    def nodes(endpoints: Any) -> set[str]:
-        # Until a node's discovery info arrives its endpoints carry placeholder names: not a match.
-        return {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in endpoints if i.node_name != UNKNOWN_NODE}
-
     def controllers() -> list[str]:
         # A controller: subscribes reference and publishes torque_command (the recorder only subscribes).
-        return sorted(nodes(s.node.get_subscriptions_info_by_topic(topic)) & nodes(
+        return sorted(s.node_names(s.node.get_subscriptions_info_by_topic(topic)) & s.node_names(
             s.node.get_publishers_info_by_topic(f"{names.NAMESPACE}/{names.TORQUE_COMMAND}")))
 
     s.need(lambda: bool(controllers()) and pub.get_subscription_count() >= s.node.count_subscribers(topic),
@@ -256,8 +256,6 @@ def state(s: Session, args: argparse.Namespace) -> None:
     if not args.follow:
         _say(verbs.state_text(joints(), s.sup.actuator_state, desired()))
         return
-    if not args.rate > 0:
-        raise verbs.VerbUsageError(f"--rate {args.rate:g}: must be > 0 Hz")
     rows, last = 0, None
     while args.count is None or rows < args.count:
         js = joints()
@@ -272,9 +270,14 @@ def state(s: Session, args: argparse.Namespace) -> None:
 def diagnostics(s: Session, args: argparse.Namespace) -> None:
     s.need(lambda: bool(s.sup.diagnostics), f"topic {names.DIAGNOSTICS} (the plant and the controllers publish "
            "it once a second)")
+
+    def everyone() -> bool:  # a status from every node seen publishing /diagnostics (its name is the node's)
+        return s.node_names(s.node.get_publishers_info_by_topic(names.DIAGNOSTICS)) <= set(s.sup.diagnostics)
+
     shown = 0
     while True:
-        s.sup.spin(1.2)  # every node's 1 Hz status
+        s.sup.spin(DIAGNOSTICS_PERIOD)  # one status from each node at 1 Hz
+        s.until(everyone)  # a loaded host delays some (bounded by --timeout; then who has reported)
         _say(verbs.diagnostics_text(s.sup.diagnostics))
         shown += 1
         if not args.follow or (args.count is not None and shown >= args.count):
@@ -284,10 +287,6 @@ def diagnostics(s: Session, args: argparse.Namespace) -> None:
 
 def record(s: Session, args: argparse.Namespace) -> None:
     """The recorder node (the graph's own, in this process) into a new bag until Ctrl-C or ``--duration``."""
-    if args.output is not None and args.output.exists():
-        raise verbs.VerbUsageError(f"--output {args.output} exists already: a bag is never overwritten")
-    if args.duration is not None and not args.duration > 0:
-        raise verbs.VerbUsageError(f"--duration {args.duration:g}: must be > 0 s")
     s.need(lambda: s.node.count_publishers(f"{names.NAMESPACE}/{names.JOINT_STATES}") > 0,
            f"a publisher of {names.NAMESPACE}/{names.JOINT_STATES} (the plant)")
     s.close()  # the recorder gets the process's default context (run_node)
@@ -312,6 +311,44 @@ def record(s: Session, args: argparse.Namespace) -> None:
     _say(verbs.bag_info_text(bag_info(bag)))
 
 
+def prepare(args: argparse.Namespace) -> Callable[[Session], None]:
+    """Check ``args`` without ROS (VerbUsageError, or Refused for a reference the controllers would refuse);
+    the verb, to run on a session."""
+    if not args.timeout > 0:
+        raise verbs.VerbUsageError(f"--timeout {args.timeout:g}: must be > 0 s")
+    command = args.command
+    if command == "stiffness" and args.action == "set":
+        bits = verbs.check_bits_field(args.bits)
+        return lambda s: set_stiffness(s, bits)
+    if command == "stiffness":
+        verbs.schedule(args.switches)  # a malformed switch is refused before any wait
+        return lambda s: schedule_stiffness(s, args.switches, args.relative)
+    if command in ("clamp", "release"):
+        joint = args.joint if command == "clamp" else "none"
+        return lambda s: clamp(s, joint)
+    if command == "reset":
+        position = [math.radians(a) for a in args.to]
+        velocity = [math.radians(v) for v in args.velocity] if args.velocity is not None else []
+        return lambda s: reset(s, position, velocity)
+    if command == "reference":
+        traj = read_trajectory(args)
+        traj.check()  # the controllers' own rule
+        return lambda s: reference(s, traj)
+    if command == "state":
+        if args.follow and not args.rate > 0:
+            raise verbs.VerbUsageError(f"--rate {args.rate:g}: must be > 0 Hz")
+        return lambda s: state(s, args)
+    if command == "diagnostics":
+        return lambda s: diagnostics(s, args)
+    if command == "record":
+        if args.output is not None and args.output.exists():
+            raise verbs.VerbUsageError(f"--output {args.output} exists already: a bag is never overwritten")
+        if args.duration is not None and not args.duration > 0:
+            raise verbs.VerbUsageError(f"--duration {args.duration:g}: must be > 0 s")
+        return lambda s: record(s, args)
+    raise verbs.VerbUsageError(f"unknown verb {command!r}; valid: {', '.join(VERBS)}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the verb ``args.command``; print what happened; its exit code."""
     label = " ".join(filter(None, (args.command, getattr(args, "action", None))))
@@ -323,29 +360,14 @@ def run(args: argparse.Namespace) -> int:
             except BagError as exc:
                 raise verbs.VerbUsageError(str(exc)) from None
             return verbs.EXIT_DONE
-        traj = read_trajectory(args) if args.command == "reference" else None
-        if traj is not None:
-            traj.check()  # the controllers' own rule, before anything waits for the graph
+        verb = prepare(args)
         session = Session(args.timeout, args.network)
-        if args.command == "stiffness":
-            stiffness(session, args)
-        elif args.command in ("clamp", "release"):
-            clamp(session, args.joint if args.command == "clamp" else "none")
-        elif args.command == "reset":
-            reset(session, args)
-        elif args.command == "reference":
-            reference(session, traj)  # type: ignore[arg-type]
-        elif args.command == "state":
-            state(session, args)
-        elif args.command == "diagnostics":
-            diagnostics(session, args)
-        elif args.command == "record":
-            record(session, args)
+        verb(session)
         return verbs.EXIT_DONE
     except verbs.VerbError as exc:
         print(f"dvsa {label}: {'refused' if isinstance(exc, verbs.Refused) else 'error'}: {exc}", file=sys.stderr)
         return exc.code
-    except KeyboardInterrupt:  # Ctrl-C ends a --follow: that is how one stops it
+    except KeyboardInterrupt:  # Ctrl-C ends a --follow (or a record): that is how one stops it
         return verbs.EXIT_DONE
     except BrokenPipeError:  # `dvsa state --follow | head`
         sys.stderr.close()

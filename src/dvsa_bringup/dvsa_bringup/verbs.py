@@ -71,6 +71,16 @@ def parse_switch(text: str) -> tuple[float, int]:
         raise VerbUsageError(f"switch {text!r}: expected BITS@TIME, e.g. 7@2.5 (bits 0..7 at 2.5 s)") from None
 
 
+EPOCH_STAMP_S = 1e9  # s: a stamp past 2001 is the system clock of a realtime graph; lockstep's start at 0
+
+
+def graph_now(newest_state_s: float, system_now_s: float) -> float:
+    """The time [s] the clutch manager calls now, from the plant's newest state stamp [s]: a realtime
+    graph runs on the system clock (a plant behind its deadlines publishes older stamps), a lockstep
+    graph on the plant's ``/clock``, which its newest state carries."""
+    return system_now_s if newest_state_s > EPOCH_STAMP_S else newest_state_s
+
+
 def schedule(specs: Sequence[str], now: float | None = None) -> tuple[list[float], list[int]]:
     """The ``times`` [s on the graph clock] and ``bits`` of ScheduleStiffness for ``specs``.
 
@@ -206,7 +216,7 @@ def load_trajectory(text: str, source: str) -> Trajectory:
 # -- state ------------------------------------------------------------------------------------------
 def format_stamp(ns: int) -> str:
     """A graph time for people: lockstep's seconds from 0, or realtime's epoch time as UTC clock time."""
-    if ns > 10**18:  # after 2001: the system clock of a realtime graph
+    if ns > EPOCH_STAMP_S * 1e9:  # the system clock of a realtime graph
         t = _dt.datetime.fromtimestamp(ns / 1e9, _dt.timezone.utc)
         return t.strftime("%H:%M:%S.") + f"{t.microsecond // 1000:03d} UTC"
     return f"{ns * 1e-9:.3f} s"
