@@ -111,7 +111,8 @@ def test_changes_show_in_the_state(graph: Path) -> None:
 
 def test_a_refused_request_prints_the_nodes_reason_and_exits_1(graph: Path) -> None:
     refused = {
-        ("stiffness", "set", "9"): "/dvsa/clutch_manager/set_stiffness: bits must be in 0..7 (3 springs), got 9; bits stay",
+        ("stiffness", "set", "9"):
+            "/dvsa/clutch_manager/set_stiffness: bits must be in 0..7 (3 springs), got 9; bits stay",
         ("stiffness", "schedule", "3@0.5", "7@0.2", "--relative"):
             "/dvsa/clutch_manager/schedule_stiffness: times must be strictly increasing",
         ("clamp", "elbow"): "/dvsa/plant/clamp: unknown joint 'elbow': expected one of motor, load, none",

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from dvsa_interfaces.msg import ActuatorState
 from dvsa_interfaces.srv import Clamp, ResetState, ScheduleStiffness, SetStiffness
 from rclpy.duration import Duration
 from rclpy.serialization import deserialize_message
@@ -25,7 +26,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from dvsa_common import names, qos, service
-from dvsa_common.rosutil import keep_dds_local, run_node
+from dvsa_common.rosutil import keep_dds_local, run_node, take_newest
 
 from . import verbs
 from .bag import STORAGES, bag_info
@@ -39,8 +40,8 @@ VERBS = ("stiffness", "clamp", "release", "reset", "reference", "state", "diagno
 DEFAULT_TIMEOUT = 5.0  # s: discovery on a loaded 2-core host took up to 3 s here
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's node name of an endpoint whose node is not discovered yet
 DESIRED_GRACE = 2.0  # s: how long `dvsa state` waits for controller/desired with no sign of a controller
-FOLLOW_HEADER_EVERY = 25
-DIAGNOSTICS_PERIOD = 1.2  # s: a little more than the nodes' 1 s between statuses  # rows of ``state --follow`` between repeated headers
+FOLLOW_HEADER_EVERY = 25  # rows of ``state --follow`` between repeated headers
+DIAGNOSTICS_PERIOD = 1.2  # s: a little more than the nodes' 1 s between statuses
 
 
 def add_runs_option(p: argparse.ArgumentParser) -> None:
@@ -67,7 +68,9 @@ def add_parsers(sub: Any) -> None:
         "bits", type=int, help="0..7: bit n engages spring n (stiffness 2^n K0)")
     sc = verb(actions, "schedule", "switch at these graph times (replaces the schedule)")
     sc.add_argument("switches", nargs="+", metavar="BITS@TIME", help="e.g. 7@2.5: bits 7 at 2.5 s")
-    sc.add_argument("--relative", action="store_true", help="TIME is seconds from the graph's newest state")
+    sc.add_argument("--relative", action="store_true",
+                    help="TIME is seconds of graph time from now (realtime: the system clock; lockstep: the "
+                         "newest state)")
     verb(sub, "clamp", "hold a joint at its angle with zero velocity").add_argument(
         "joint", help="motor or load (the plant refuses anything else)")
     verb(sub, "release", "release the clamped joint")
@@ -143,14 +146,21 @@ class Session:
     def newest(self, topic: str, msg_type: type) -> Callable[[], Any]:
         """Subscribe to ``topic``; returns a function giving its newest message (None before any).
 
-        Raw: at 1 kHz only the message shown is deserialized."""
-        latest: list[bytes] = [b""]
+        Raw, and what waits in the DDS queue is taken first (``take_newest``): the newest even when the
+        executor is behind (a lockstep graph outruns this node's callbacks); only that one is deserialized."""
+        newest = [b""]
 
         def keep(data: bytes) -> None:
-            latest[0] = data
+            newest[0] = data
 
-        self.node.create_subscription(msg_type, topic, keep, qos.STREAM, raw=True)
-        return lambda: deserialize_message(latest[0], msg_type) if latest[0] else None
+        sub = self.node.create_subscription(msg_type, topic, keep, qos.STREAM, raw=True)
+
+        def get() -> Any:
+            if newest[0]:
+                newest[0], _ = take_newest(sub, newest[0])
+            return deserialize_message(newest[0], msg_type) if newest[0] else None
+
+        return get
 
     @staticmethod
     def node_names(endpoints: Any) -> set[str]:
@@ -178,9 +188,10 @@ def set_stiffness(s: Session, bits: int) -> None:
 def schedule_stiffness(s: Session, switches: Sequence[str], relative: bool) -> None:
     now = None
     if relative:
-        s.need(lambda: s.sup.actuator_state is not None, f"topic {names.NAMESPACE}/{names.ACTUATOR_STATE} "
+        plant = s.newest(names.ACTUATOR_STATE, ActuatorState)
+        s.need(lambda: plant() is not None, f"topic {names.NAMESPACE}/{names.ACTUATOR_STATE} "
                "(the plant's state: which clock the graph runs on)")
-        now = verbs.graph_now(s.sup.sim_time, time.time())
+        now = verbs.graph_now(verbs.stamp_ns(plant()) * 1e-9, time.time())
     times, bits = verbs.schedule(switches, now)
     reply = s.call(ScheduleStiffness, names.SCHEDULE_STIFFNESS, times=times, bits=bits)
     since = f" (graph time now {verbs.format_stamp(int(round(now * 1e9)))})" if now is not None else ""
@@ -243,18 +254,19 @@ def reference(s: Session, traj: verbs.Trajectory) -> None:
 
 def state(s: Session, args: argparse.Namespace) -> None:
     joints = s.newest(names.JOINT_STATES, JointState)
+    plant = s.newest(names.ACTUATOR_STATE, ActuatorState)
     desired = s.newest(names.DESIRED, JointState)
-    s.need(lambda: joints() is not None and s.sup.actuator_state is not None,
+    s.need(lambda: joints() is not None and plant() is not None,
            f"topics {names.NAMESPACE}/{names.JOINT_STATES} and {names.NAMESPACE}/{names.ACTUATOR_STATE} (the plant)")
     # Wait for the controller's desired values while there is a sign of one (a desired publisher seen, or
     # commands reaching the plant); without any sign past a grace (discovery of the controller may come
     # after the plant's), show the state without them.
     grace = time.monotonic() + min(DESIRED_GRACE, s.timeout)
     s.until(lambda: desired() is not None or (
-        time.monotonic() > grace and s.sup.actuator_state.watchdog_tripped
+        time.monotonic() > grace and plant().watchdog_tripped
         and not s.node.count_publishers(f"{names.NAMESPACE}/{names.DESIRED}")))
     if not args.follow:
-        _say(verbs.state_text(joints(), s.sup.actuator_state, desired()))
+        _say(verbs.state_text(joints(), plant(), desired()))
         return
     rows, last = 0, None
     while args.count is None or rows < args.count:
@@ -262,7 +274,7 @@ def state(s: Session, args: argparse.Namespace) -> None:
         if verbs.stamp_ns(js) != last:  # a held lockstep graph: no repeated rows
             if rows % FOLLOW_HEADER_EVERY == 0:
                 _say(verbs.STATE_HEADER)
-            _say(verbs.state_row(js, s.sup.actuator_state, desired()))
+            _say(verbs.state_row(js, plant(), desired()))
             rows, last = rows + 1, verbs.stamp_ns(js)
         s.sup.spin(1.0 / args.rate)
 

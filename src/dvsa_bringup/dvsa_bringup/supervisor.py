@@ -65,7 +65,6 @@ class Supervisor:
         self.executor = make_executor(self.context)
         self.executor.add_node(self.node)
         self.sim_time = -1.0
-        self.actuator_state: ActuatorState | None = None  # the newest
         self.results: list[IdentificationResult] = []
         self._clients: dict[str, Any] = {}
         # newest /diagnostics values per status name, e.g. "/dvsa/plant" -> {"step": "1234", ...}
@@ -95,7 +94,6 @@ class Supervisor:
 
     def _on_state(self, msg: ActuatorState) -> None:
         self.sim_time = to_ns(msg.header.stamp) * 1e-9
-        self.actuator_state = msg
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for st in msg.status:

@@ -257,7 +257,7 @@ def state_text(js: Any, act: Any, desired: Any | None) -> str:
 
 STATE_HEADER = (f"{'graph time':<17}{'bits':>5}{'motor':>10}{'desired':>9}{'load':>10}{'desired':>9}"
                 f"{'T_in':>9}{'T_ext':>8}{'defl':>8}  flags\n"
-                f"{'':<17}{'':>5}{'[deg]':>10}{'[deg]':>9}{'[deg]':>10}{'[deg]':>9}{'[N*m]':>9}{'[N*m]':>8}{'[deg]':>8}")
+                f"{'':<22}{'[deg]':>10}{'[deg]':>9}{'[deg]':>10}{'[deg]':>9}{'[N*m]':>9}{'[N*m]':>8}{'[deg]':>8}")
 
 
 def state_row(js: Any, act: Any, desired: Any | None) -> str:
@@ -300,7 +300,8 @@ def _size(n: int) -> str:
 
 def _time(ns: int) -> str:
     t = _dt.datetime.fromtimestamp(ns / 1e9, _dt.timezone.utc)
-    return f"{t.strftime('%b %d %Y %H:%M:%S')}.{ns % 1_000_000_000:09d} UTC ({ns // 1_000_000_000}.{ns % 1_000_000_000:09d})"
+    sec, nanosec = divmod(ns, 1_000_000_000)
+    return f"{t.strftime('%b %d %Y %H:%M:%S')}.{nanosec:09d} UTC ({sec}.{nanosec:09d})"
 
 
 def bag_info_text(info: BagInfo) -> str:
@@ -308,7 +309,7 @@ def bag_info_text(info: BagInfo) -> str:
     label = 19
     lines = [f"{'Files:':<{label}}{', '.join(name for name, _ in info.files) or '(none)'}",
              f"{'Bag size:':<{label}}{_size(info.size)}",
-             f"{'Storage id:':<{label}}{info.storage}" + (f" (compression {info.compression})" if info.compression else "")]
+             f"{'Storage id:':<{label}}{info.storage}" + (f" ({info.compression} compression)" * bool(info.compression))]
     if info.ros_distro:
         lines.append(f"{'ROS Distro:':<{label}}{info.ros_distro}")
     lines.append(f"{'Duration:':<{label}}{info.duration_s:.9f}s")
@@ -317,8 +318,8 @@ def bag_info_text(info: BagInfo) -> str:
     lines.append(f"{'Messages:':<{label}}{info.messages}")
     width = max((len(t.name) for t in info.topics), default=0)
     for i, t in enumerate(info.topics):
-        lines.append(f"{'Topic information: ' if i == 0 else '':<{label}}Topic: {t.name:<{width}} | Type: {t.msgtype} | "
-                     f"Count: {t.count} | Serialization Format: {t.serialization}")
+        lines.append(f"{'Topic information: ' if i == 0 else '':<{label}}Topic: {t.name:<{width}} | "
+                     f"Type: {t.msgtype} | Count: {t.count} | Serialization Format: {t.serialization}")
     if not info.topics:
         lines.append("Topic information: (none)")
     if not info.complete:
