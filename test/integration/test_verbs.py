@@ -127,11 +127,13 @@ def test_a_refused_request_prints_the_nodes_reason_and_exits_1(graph: Path) -> N
 def test_diagnostics_and_a_recording_with_its_info(graph: Path) -> None:
     bag = graph / "recorded" / "bag"
     diagnostics, record = dvsa(("diagnostics", "--timeout", WAIT),
-                               ("record", "--output", str(bag), "--duration", "2", "--timeout", WAIT))
+                               ("record", "--output", str(bag), "--duration", "2", "--compression", "zstd_fast",
+                                "--timeout", WAIT))
     shown = ok(diagnostics)
     assert re.search(r"^/dvsa/plant: (OK|WARN) ", shown, re.M) and re.search(r"^  commands_sent +\d+$", shown, re.M)
     assert "/dvsa/lqr_controller: OK (tracking)" in shown, shown
-    assert f"recording to {bag} (mcap); 2 s" in ok(record) and "Topic information:" in record.stdout
+    assert f"recording to {bag} (mcap, compression zstd_fast); 2 s" in ok(record)
+    assert "Topic information:" in record.stdout
     info = ok(dvsa(("bag", "info", str(bag)))[0])
     assert "Storage id:        mcap" in info and "Closed:" not in info, info
     counts = dict(re.findall(r"Topic: (\S+) +\| Type: \S+ \| Count: (\d+)", info))

@@ -14,7 +14,6 @@ from dvsa_control import registry
 
 from . import runner, scenarios, shell
 from .analysis import add_window_options, analyze, trust_line, window_options
-from .bag.writer import COMPRESSIONS
 from .errors import BagError, RunFolderError
 from .graph import NodeDied, NodeLost, NodeStartError
 from .paper import run_paper
@@ -44,7 +43,7 @@ def parser() -> argparse.ArgumentParser:
     add_profile_option(up)
     add_graph_options(up)
     add_compose_option(up)
-    add_compression_option(up)
+    shell.add_compression_option(up)
     sc = sub.add_parser("scenario", help="run one scenario of config/scenarios.yaml, record it, analyze it")
     sc.add_argument("name")
     sc.add_argument("--scenarios", type=Path, default=None, help="scenario file (default: config/scenarios.yaml)")
@@ -55,7 +54,7 @@ def parser() -> argparse.ArgumentParser:
                          f"controller parameters are dropped): {', '.join(registry.names())}")
     add_graph_options(sc)
     add_compose_option(sc)
-    add_compression_option(sc)
+    shell.add_compression_option(sc)
     pa = sub.add_parser("paper", help="the main job: identification, the control scenarios, figures, report.md")
     pa.add_argument("--scenarios", type=Path, default=None)
     pa.add_argument("--only", nargs="*", default=None, help="run only these scenarios of the paper list")
@@ -123,12 +122,6 @@ def add_graph_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--external", metavar="NODE", action="append", default=[],
                    help="this node runs elsewhere (another host or namespace): do not start it, wait for it on "
                         f"the graph and use it; repeatable; one of {', '.join(EXTERNAL_NODES)}")
-
-
-def add_compression_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--compression", choices=tuple(COMPRESSIONS), default=None,
-                   help="the recorder's MCAP chunk compression (default: config/dvsa.yaml's, none): "
-                        + "; ".join(f"{c.name}: {c.meaning}" for c in COMPRESSIONS.values()))
 
 
 def check_compression(compression: str | None, external: Sequence[str]) -> str | None:

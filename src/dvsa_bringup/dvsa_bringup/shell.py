@@ -26,10 +26,11 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from dvsa_common import names, qos, service
+from dvsa_common.config import default_parameter_file
 from dvsa_common.rosutil import keep_dds_local, run_node, take_newest
 
 from . import verbs
-from .bag import STORAGES, bag_info
+from .bag import COMPRESSIONS, STORAGES, bag_info
 from .errors import BagError, RunFolderError
 from .graph import dds_environment
 from .recorder_node import RecorderNode
@@ -46,6 +47,12 @@ DIAGNOSTICS_PERIOD = 1.2  # s: a little more than the nodes' 1 s between statuse
 
 def add_runs_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", type=Path, default=Path("runs"), help="folder for run outputs (default: ./runs)")
+
+
+def add_compression_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--compression", choices=tuple(COMPRESSIONS), default=None,
+                   help="the recorder's MCAP chunk compression (default: config/dvsa.yaml's, none): "
+                        + "; ".join(f"{c.name}: {c.meaning}" for c in COMPRESSIONS.values()))
 
 
 def graph_options(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -97,13 +104,14 @@ def add_parsers(sub: Any) -> None:
                      help="the new bag folder (default: <runs>/<UTC time>_record/bag)")
     rec.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S wall seconds")
     rec.add_argument("--storage", default="mcap", choices=tuple(STORAGES), help="the recorder's storage (default mcap)")
+    add_compression_option(rec)
     bag = verb(sub, "bag", "inspect a bag", graph=False)
     verb(bag.add_subparsers(dest="action", required=True), "info",
          "files, storage, duration, topics with types and counts (as ros2 bag info)", graph=False).add_argument(
         "bag", type=Path, help="a bag folder, a run folder holding bag/, or its .mcap/.db3 file")
 
 
-class Session:
+class GraphClient:
     """dvsa's node on someone else's graph, for one verb: every wait bounded by ``timeout`` [wall s]."""
 
     def __init__(self, timeout: float, network: bool) -> None:
@@ -180,31 +188,31 @@ def _say(text: str) -> None:
     print(text, flush=True)
 
 
-def set_stiffness(s: Session, bits: int) -> None:
-    reply = s.call(SetStiffness, names.SET_STIFFNESS, bits=bits)
+def set_stiffness(graph: GraphClient, bits: int) -> None:
+    reply = graph.call(SetStiffness, names.SET_STIFFNESS, bits=bits)
     _say(f"{names.NAMESPACE}/{names.SET_STIFFNESS}: {reply.message}")
 
 
-def schedule_stiffness(s: Session, switches: Sequence[str], relative: bool) -> None:
+def schedule_stiffness(graph: GraphClient, switches: Sequence[str], relative: bool) -> None:
     now = None
     if relative:
-        plant = s.newest(names.ACTUATOR_STATE, ActuatorState)
-        s.need(lambda: plant() is not None, f"topic {names.NAMESPACE}/{names.ACTUATOR_STATE} "
-               "(the plant's state: which clock the graph runs on)")
+        plant = graph.newest(names.ACTUATOR_STATE, ActuatorState)
+        graph.need(lambda: plant() is not None, f"topic {names.NAMESPACE}/{names.ACTUATOR_STATE} "
+                   "(the plant's state: which clock the graph runs on)")
         now = verbs.graph_now(verbs.stamp_ns(plant()) * 1e-9, time.time())
     times, bits = verbs.schedule(switches, now)
-    reply = s.call(ScheduleStiffness, names.SCHEDULE_STIFFNESS, times=times, bits=bits)
+    reply = graph.call(ScheduleStiffness, names.SCHEDULE_STIFFNESS, times=times, bits=bits)
     since = f" (graph time now {verbs.format_stamp(int(round(now * 1e9)))})" if now is not None else ""
     _say(f"{names.NAMESPACE}/{names.SCHEDULE_STIFFNESS}: {reply.message}{since}")
 
 
-def clamp(s: Session, joint: str) -> None:
-    reply = s.call(Clamp, names.CLAMP, joint=joint)
+def clamp(graph: GraphClient, joint: str) -> None:
+    reply = graph.call(Clamp, names.CLAMP, joint=joint)
     _say(f"{names.NAMESPACE}/{names.CLAMP}: {reply.message}")
 
 
-def reset(s: Session, position: list[float], velocity: list[float]) -> None:
-    reply = s.call(ResetState, names.RESET, position=position, velocity=velocity)
+def reset(graph: GraphClient, position: list[float], velocity: list[float]) -> None:
+    reply = graph.call(ResetState, names.RESET, position=position, velocity=velocity)
     _say(f"{names.NAMESPACE}/{names.RESET}: {reply.message}")
 
 
@@ -234,37 +242,41 @@ def read_trajectory(args: argparse.Namespace) -> verbs.Trajectory:
     return verbs.load_trajectory(text, "stdin" if args.file == "-" else str(args.file))
 
 
-def reference(s: Session, traj: verbs.Trajectory) -> None:
+def reference(graph: GraphClient, traj: verbs.Trajectory) -> None:
     """Send ``traj`` once the controllers matched the latched publisher, and wait for their acknowledgement."""
     topic = f"{names.NAMESPACE}/{names.REFERENCE}"
-    pub = s.sup.reference_publisher
+    pub = graph.sup.reference_publisher
 
     def controllers() -> list[str]:
         # A controller: subscribes reference and publishes torque_command (the recorder only subscribes).
-        return sorted(s.node_names(s.node.get_subscriptions_info_by_topic(topic)) & s.node_names(
-            s.node.get_publishers_info_by_topic(f"{names.NAMESPACE}/{names.TORQUE_COMMAND}")))
+        subscribers = graph.node_names(graph.node.get_subscriptions_info_by_topic(topic))
+        return sorted(subscribers & graph.node_names(
+            graph.node.get_publishers_info_by_topic(f"{names.NAMESPACE}/{names.TORQUE_COMMAND}")))
 
-    s.need(lambda: bool(controllers()) and pub.get_subscription_count() >= s.node.count_subscribers(topic),
-           f"a controller on {topic} (a node subscribing it and publishing {names.NAMESPACE}/{names.TORQUE_COMMAND})")
+    graph.need(lambda: bool(controllers()) and pub.get_subscription_count() >= graph.node.count_subscribers(topic),
+               f"a controller on {topic} (a node subscribing it and publishing {names.NAMESPACE}/"
+               f"{names.TORQUE_COMMAND})")
     pub.publish(reference_message(traj))
-    if not pub.wait_for_all_acked(Duration(nanoseconds=int(s.timeout * 1e9))):
-        raise verbs.NoGraph(f"the reference was not acknowledged by every subscriber of {topic} within {s.timeout:g} s")
+    if not pub.wait_for_all_acked(Duration(nanoseconds=int(graph.timeout * 1e9))):
+        raise verbs.NoGraph(f"the reference was not acknowledged by every subscriber of {topic} "
+                            f"within {graph.timeout:g} s")
     _say(f"reference sent to {', '.join(controllers())}: {traj.describe()}")
 
 
-def state(s: Session, args: argparse.Namespace) -> None:
-    joints = s.newest(names.JOINT_STATES, JointState)
-    plant = s.newest(names.ACTUATOR_STATE, ActuatorState)
-    desired = s.newest(names.DESIRED, JointState)
-    s.need(lambda: joints() is not None and plant() is not None,
-           f"topics {names.NAMESPACE}/{names.JOINT_STATES} and {names.NAMESPACE}/{names.ACTUATOR_STATE} (the plant)")
+def state(graph: GraphClient, args: argparse.Namespace) -> None:
+    joints = graph.newest(names.JOINT_STATES, JointState)
+    plant = graph.newest(names.ACTUATOR_STATE, ActuatorState)
+    desired = graph.newest(names.DESIRED, JointState)
+    graph.need(lambda: joints() is not None and plant() is not None,
+               f"topics {names.NAMESPACE}/{names.JOINT_STATES} and {names.NAMESPACE}/{names.ACTUATOR_STATE} "
+               "(the plant)")
     # Wait for the controller's desired values while there is a sign of one (a desired publisher seen, or
     # commands reaching the plant); without any sign past a grace (discovery of the controller may come
     # after the plant's), show the state without them.
-    grace = time.monotonic() + min(DESIRED_GRACE, s.timeout)
-    s.until(lambda: desired() is not None or (
+    grace = time.monotonic() + min(DESIRED_GRACE, graph.timeout)
+    graph.until(lambda: desired() is not None or (
         time.monotonic() > grace and plant().watchdog_tripped
-        and not s.node.count_publishers(f"{names.NAMESPACE}/{names.DESIRED}")))
+        and not graph.node.count_publishers(f"{names.NAMESPACE}/{names.DESIRED}")))
     if not args.follow:
         _say(verbs.state_text(joints(), plant(), desired()))
         return
@@ -276,32 +288,33 @@ def state(s: Session, args: argparse.Namespace) -> None:
                 _say(verbs.STATE_HEADER)
             _say(verbs.state_row(js, plant(), desired()))
             rows, last = rows + 1, verbs.stamp_ns(js)
-        s.sup.spin(1.0 / args.rate)
+        graph.sup.spin(1.0 / args.rate)
 
 
-def diagnostics(s: Session, args: argparse.Namespace) -> None:
-    s.need(lambda: bool(s.sup.diagnostics), f"topic {names.DIAGNOSTICS} (the plant and the controllers publish "
-           "it once a second)")
+def diagnostics(graph: GraphClient, args: argparse.Namespace) -> None:
+    graph.need(lambda: bool(graph.sup.diagnostics),
+               f"topic {names.DIAGNOSTICS} (the plant and the controllers publish it once a second)")
 
     def everyone() -> bool:  # a status from every node seen publishing /diagnostics (its name is the node's)
-        return s.node_names(s.node.get_publishers_info_by_topic(names.DIAGNOSTICS)) <= set(s.sup.diagnostics)
+        publishers = graph.node_names(graph.node.get_publishers_info_by_topic(names.DIAGNOSTICS))
+        return publishers <= set(graph.sup.diagnostics)
 
     shown = 0
     while True:
-        s.sup.spin(DIAGNOSTICS_PERIOD)  # one status from each node at 1 Hz
-        s.until(everyone)  # a loaded host delays some (bounded by --timeout; then who has reported)
-        _say(verbs.diagnostics_text(s.sup.diagnostics))
+        graph.sup.spin(DIAGNOSTICS_PERIOD)  # one status from each node at 1 Hz
+        graph.until(everyone)  # a loaded host delays some (bounded by --timeout; then who has reported)
+        _say(verbs.diagnostics_text(graph.sup.diagnostics))
         shown += 1
         if not args.follow or (args.count is not None and shown >= args.count):
             return
         _say("")
 
 
-def record(s: Session, args: argparse.Namespace) -> None:
+def record(graph: GraphClient, args: argparse.Namespace) -> None:
     """The recorder node (the graph's own, in this process) into a new bag until Ctrl-C or ``--duration``."""
-    s.need(lambda: s.node.count_publishers(f"{names.NAMESPACE}/{names.JOINT_STATES}") > 0,
-           f"a publisher of {names.NAMESPACE}/{names.JOINT_STATES} (the plant)")
-    s.close()  # the recorder gets the process's default context (run_node)
+    graph.need(lambda: graph.node.count_publishers(f"{names.NAMESPACE}/{names.JOINT_STATES}") > 0,
+               f"a publisher of {names.NAMESPACE}/{names.JOINT_STATES} (the plant)")
+    graph.close()  # the recorder gets the process's default context (run_node)
     try:
         bag = resolve_output(str(args.output or ""), str(args.runs), "record")
     except (BagError, RunFolderError) as exc:
@@ -311,10 +324,17 @@ def record(s: Session, args: argparse.Namespace) -> None:
     end: list[float] = []
 
     def recorder() -> RecorderNode:
+        # As dvsa up starts its recorder: config/dvsa.yaml's parameters, then this verb's.
+        chosen = {"output": bag, "storage": args.storage}
+        if args.compression is not None:
+            chosen["compression"] = args.compression
         node = RecorderNode(cli_args=["--ros-args", "-r", f"__node:=dvsa_record_{os.getpid()}",
-                                      "-p", f"output:={bag}", "-p", f"storage:={args.storage}"])
+                                      "--params-file", str(default_parameter_file()),
+                                      *(a for k, v in chosen.items() for a in ("-p", f"{k}:={v}"))])
         end.append(time.monotonic() + (args.duration if args.duration is not None else float("inf")))
-        _say(f"recording to {bag} ({args.storage}); " + (f"{args.duration:g} s" if args.duration else "Ctrl-C stops"))
+        compression = node.get_parameter("compression").value
+        _say(f"recording to {bag} ({args.storage}, compression {compression}); "
+             + (f"{args.duration:g} s" if args.duration else "Ctrl-C stops"))
         return node
 
     code = run_node(recorder, ["dvsa"], until=lambda: bool(end) and time.monotonic() >= end[0])
@@ -323,48 +343,48 @@ def record(s: Session, args: argparse.Namespace) -> None:
     _say(verbs.bag_info_text(bag_info(bag)))
 
 
-def prepare(args: argparse.Namespace) -> Callable[[Session], None]:
+def prepare(args: argparse.Namespace) -> Callable[[GraphClient], None]:
     """Check ``args`` without ROS (VerbUsageError, or Refused for a reference the controllers would refuse);
-    the verb, to run on a session."""
+    the verb, to run with a client of the graph."""
     if not args.timeout > 0:
         raise verbs.VerbUsageError(f"--timeout {args.timeout:g}: must be > 0 s")
     command = args.command
     if command == "stiffness" and args.action == "set":
         bits = verbs.check_bits_field(args.bits)
-        return lambda s: set_stiffness(s, bits)
+        return lambda graph: set_stiffness(graph, bits)
     if command == "stiffness":
         verbs.schedule(args.switches)  # a malformed switch is refused before any wait
-        return lambda s: schedule_stiffness(s, args.switches, args.relative)
+        return lambda graph: schedule_stiffness(graph, args.switches, args.relative)
     if command in ("clamp", "release"):
         joint = args.joint if command == "clamp" else "none"
-        return lambda s: clamp(s, joint)
+        return lambda graph: clamp(graph, joint)
     if command == "reset":
         position = [math.radians(a) for a in args.to]
         velocity = [math.radians(v) for v in args.velocity] if args.velocity is not None else []
-        return lambda s: reset(s, position, velocity)
+        return lambda graph: reset(graph, position, velocity)
     if command == "reference":
         traj = read_trajectory(args)
         traj.check()  # the controllers' own rule
-        return lambda s: reference(s, traj)
+        return lambda graph: reference(graph, traj)
     if command == "state":
         if args.follow and not args.rate > 0:
             raise verbs.VerbUsageError(f"--rate {args.rate:g}: must be > 0 Hz")
-        return lambda s: state(s, args)
+        return lambda graph: state(graph, args)
     if command == "diagnostics":
-        return lambda s: diagnostics(s, args)
+        return lambda graph: diagnostics(graph, args)
     if command == "record":
         if args.output is not None and args.output.exists():
             raise verbs.VerbUsageError(f"--output {args.output} exists already: a bag is never overwritten")
         if args.duration is not None and not args.duration > 0:
             raise verbs.VerbUsageError(f"--duration {args.duration:g}: must be > 0 s")
-        return lambda s: record(s, args)
+        return lambda graph: record(graph, args)
     raise verbs.VerbUsageError(f"unknown verb {command!r}; valid: {', '.join(VERBS)}")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the verb ``args.command``; print what happened; its exit code."""
     label = " ".join(filter(None, (args.command, getattr(args, "action", None))))
-    session = None
+    client = None
     try:
         if args.command == "bag":
             try:
@@ -373,8 +393,8 @@ def run(args: argparse.Namespace) -> int:
                 raise verbs.VerbUsageError(str(exc)) from None
             return verbs.EXIT_DONE
         verb = prepare(args)
-        session = Session(args.timeout, args.network)
-        verb(session)
+        client = GraphClient(args.timeout, args.network)
+        verb(client)
         return verbs.EXIT_DONE
     except verbs.VerbError as exc:
         print(f"dvsa {label}: {'refused' if isinstance(exc, verbs.Refused) else 'error'}: {exc}", file=sys.stderr)
@@ -385,8 +405,8 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.close()
         return verbs.EXIT_DONE
     finally:
-        if session is not None:
-            session.close()
+        if client is not None:
+            client.close()
 
 
 def parser() -> argparse.ArgumentParser:

@@ -309,7 +309,7 @@ def bag_info_text(info: BagInfo) -> str:
     label = 19
     lines = [f"{'Files:':<{label}}{', '.join(name for name, _ in info.files) or '(none)'}",
              f"{'Bag size:':<{label}}{_size(info.size)}",
-             f"{'Storage id:':<{label}}{info.storage}" + (f" ({info.compression} compression)" * bool(info.compression))]
+             f"{'Storage id:':<{label}}{info.storage}" + (f" ({info.compression})" if info.compression else "")]
     if info.ros_distro:
         lines.append(f"{'ROS Distro:':<{label}}{info.ros_distro}")
     lines.append(f"{'Duration:':<{label}}{info.duration_s:.9f}s")
