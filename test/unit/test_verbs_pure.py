@@ -45,7 +45,7 @@ def test_move_to_is_one_point_from_the_measured_state_in_radians():
 
 
 def test_a_yaml_trajectory_reads_as_ros2_topic_pub_takes_it():
-    traj = verbs.load_trajectory(
+    traj = verbs.trajectory_text(
         "header: {stamp: {sec: 12, nanosec: 5}}\njoint_names: [load, motor]\npoints:\n"
         "  - {positions: [0.1, 0.2], time_from_start: {sec: 1}}\n"
         "  - {positions: [0.0, 0.0], velocities: [0, 0], time_from_start: 2.25}\n", "t.yaml")
@@ -60,12 +60,22 @@ def test_a_yaml_trajectory_reads_as_ros2_topic_pub_takes_it():
     ("points:\n  - {positions: [1, 1], time: 1}\n", "t.yaml: points[0]: unknown key 'time'"),
     ("points:\n  - {positions: [a, 1]}\n", "t.yaml: points[0].positions: expected numbers"),
     ("points:\n  - {positions: [1, 1], time_from_start: {sec: 1.5}}\n", "sec and nanosec must be integers"),
-    ("[1, 2", "t.yaml: not YAML"),
+    ("[1, 2", "t.yaml: invalid YAML"),
 ])
 def test_a_malformed_yaml_trajectory_names_the_file_and_key(text, message):
     with pytest.raises(verbs.VerbUsageError) as info:
-        verbs.load_trajectory(text, "t.yaml")
+        verbs.trajectory_text(text, "t.yaml")
     assert message in str(info.value)
+
+
+def test_a_trajectory_file_names_the_line_of_a_wrong_key(tmp_path):
+    path = tmp_path / "move.yaml"
+    path.write_text("joint_names: [motor, load]\npoints:\n  - positions: [0.1, 0.1]\n    time: 1\n")
+    with pytest.raises(verbs.VerbUsageError) as info:
+        verbs.trajectory_file(str(path))
+    assert f"{path}: points[0]: unknown key 'time' (line 4); valid: positions," in str(info.value)
+    with pytest.raises(verbs.VerbUsageError, match="cannot read reference file"):
+        verbs.trajectory_file(str(tmp_path / "none.yaml"))
 
 
 @pytest.mark.parametrize("names, points, reason", [

@@ -235,11 +235,7 @@ def read_trajectory(args: argparse.Namespace) -> verbs.Trajectory:
         return verbs.move_to(*args.to, args.over)
     if args.over is not None:
         raise verbs.VerbUsageError("--over goes with --to; a file gives its own times")
-    try:
-        text = sys.stdin.read() if args.file == "-" else Path(args.file).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise verbs.VerbUsageError(f"cannot read {args.file}: {exc.strerror}") from None
-    return verbs.load_trajectory(text, "stdin" if args.file == "-" else str(args.file))
+    return verbs.trajectory_text(sys.stdin.read(), "stdin") if args.file == "-" else verbs.trajectory_file(args.file)
 
 
 def reference(graph: GraphClient, traj: verbs.Trajectory) -> None:

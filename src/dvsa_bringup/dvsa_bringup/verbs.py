@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import yaml
+from dvsa_common.config import Lined, read_yaml
+from dvsa_common.errors import ConfigError
 from dvsa_control.errors import TrajectoryError
 from dvsa_control.trajectory import CubicTrajectory
 from dvsa_sim.model import JOINTS, bits_label
@@ -164,7 +166,8 @@ def _keys(value: Any, allowed: Sequence[str], where: str) -> Mapping[str, Any]:
         raise VerbUsageError(f"{where}: expected a mapping with keys {', '.join(allowed)}, got {value!r}")
     unknown = [k for k in value if k not in allowed]
     if unknown:
-        raise VerbUsageError(f"{where}: unknown key {unknown[0]!r}; valid: {', '.join(allowed)}")
+        line = f" (line {value.line_of(unknown[0])})" if isinstance(value, Lined) else ""
+        raise VerbUsageError(f"{where}: unknown key {unknown[0]!r}{line}; valid: {', '.join(allowed)}")
     return value
 
 
@@ -188,13 +191,28 @@ def _numbers(value: Any, where: str) -> tuple[float, ...]:
         raise VerbUsageError(f"{where}: expected numbers, got {value!r}") from None
 
 
-def load_trajectory(text: str, source: str) -> Trajectory:
-    """A JointTrajectory from YAML as ``ros2 topic pub`` takes it (rad, ``time_from_start: {sec, nanosec}``
-    or seconds; ``header.stamp`` optional). Malformed YAML or keys: VerbUsageError naming ``source``."""
+def trajectory_file(path: str) -> Trajectory:
+    """:func:`trajectory` of a YAML file, read by the project's loader (its errors name the line)."""
+    try:
+        data = read_yaml(path, lined=True, what="reference file")
+    except ConfigError as exc:
+        raise VerbUsageError(str(exc)) from None
+    return trajectory(data, path)
+
+
+def trajectory_text(text: str, source: str) -> Trajectory:
+    """:func:`trajectory` of YAML text (e.g. stdin)."""
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise VerbUsageError(f"{source}: not YAML: {exc}") from None
+        raise VerbUsageError(f"{source}: invalid YAML: {exc}") from None
+    return trajectory(data, source)
+
+
+def trajectory(data: Any, source: str) -> Trajectory:
+    """A JointTrajectory from YAML data as ``ros2 topic pub`` takes it (rad, ``time_from_start:
+    {sec, nanosec}`` or seconds; ``header.stamp`` optional). Wrong keys or values: VerbUsageError
+    naming ``source`` and the key."""
     top = _keys(data, ("header", "joint_names", "points"), source)
     header = _keys(top.get("header") or {}, ("stamp", "frame_id"), f"{source}: header")
     names = top.get("joint_names", [])
