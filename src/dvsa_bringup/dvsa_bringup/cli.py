@@ -1,4 +1,4 @@
-"""``dvsa``: bring the graph up, run a scenario, reproduce the paper, analyze a bag."""
+"""``dvsa``: bring the graph up, run a scenario, reproduce the paper, analyze a bag, drive a running graph."""
 from __future__ import annotations
 
 import argparse
@@ -12,9 +12,8 @@ from dvsa_common.config import config_dir
 from dvsa_common.rosutil import keep_dds_local
 from dvsa_control import registry
 
-from . import runner, scenarios
+from . import runner, scenarios, shell
 from .analysis import add_window_options, analyze, trust_line, window_options
-from .bag.writer import COMPRESSIONS
 from .errors import BagError, RunFolderError
 from .graph import NodeDied, NodeLost, NodeStartError
 from .paper import run_paper
@@ -34,7 +33,7 @@ class UsageError(ValueError):
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dvsa", description=__doc__)
-    p.add_argument("--runs", type=Path, default=Path("runs"), help="folder for run outputs (default: ./runs)")
+    shell.add_runs_option(p)
     sub = p.add_subparsers(dest="command", required=True)
     up = sub.add_parser("up", help="start plant, clutch_manager, a controller and the recorder until Ctrl-C")
     up.add_argument("--controller", default="lqr", help=f"a registered controller: {', '.join(registry.names())}")
@@ -44,7 +43,7 @@ def parser() -> argparse.ArgumentParser:
     add_profile_option(up)
     add_graph_options(up)
     add_compose_option(up)
-    add_compression_option(up)
+    shell.add_compression_option(up)
     sc = sub.add_parser("scenario", help="run one scenario of config/scenarios.yaml, record it, analyze it")
     sc.add_argument("name")
     sc.add_argument("--scenarios", type=Path, default=None, help="scenario file (default: config/scenarios.yaml)")
@@ -55,7 +54,7 @@ def parser() -> argparse.ArgumentParser:
                          f"controller parameters are dropped): {', '.join(registry.names())}")
     add_graph_options(sc)
     add_compose_option(sc)
-    add_compression_option(sc)
+    shell.add_compression_option(sc)
     pa = sub.add_parser("paper", help="the main job: identification, the control scenarios, figures, report.md")
     pa.add_argument("--scenarios", type=Path, default=None)
     pa.add_argument("--only", nargs="*", default=None, help="run only these scenarios of the paper list")
@@ -71,6 +70,7 @@ def parser() -> argparse.ArgumentParser:
     an.add_argument("--out", type=Path, default=None, help="where to write metrics.json and figures")
     add_window_options(an)
     add_study_parser(sub)
+    shell.add_parsers(sub)  # the verbs on a running graph (dvsa_bringup.command runs them without this module)
     return p
 
 
@@ -124,12 +124,6 @@ def add_graph_options(p: argparse.ArgumentParser) -> None:
                         f"the graph and use it; repeatable; one of {', '.join(EXTERNAL_NODES)}")
 
 
-def add_compression_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--compression", choices=tuple(COMPRESSIONS), default=None,
-                   help="the recorder's MCAP chunk compression (default: config/dvsa.yaml's, none): "
-                        + "; ".join(f"{c.name}: {c.meaning}" for c in COMPRESSIONS.values()))
-
-
 def check_compression(compression: str | None, external: Sequence[str]) -> str | None:
     """``--compression``, unless the recorder is external (its own parameters decide there)."""
     if compression is not None and names.RECORDER in external:
@@ -168,6 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def dispatch(args: argparse.Namespace) -> int:
+    if args.command in shell.VERBS:
+        return shell.run(args)
     if args.command == "up":
         if args.controller not in registry.names():
             raise UsageError(f"unknown controller {args.controller!r}; registered: {', '.join(registry.names())}")
