@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import threading
 from pathlib import Path
@@ -44,8 +45,9 @@ def parser() -> argparse.ArgumentParser:
     add_graph_options(up)
     add_compose_option(up)
     shell.add_compression_option(up)
-    sc = sub.add_parser("scenario", help="run one scenario of config/scenarios.yaml, record it, analyze it")
-    sc.add_argument("name")
+    sc = sub.add_parser("scenario", help="run scenarios of config/scenarios.yaml, record each, analyze it")
+    sc.add_argument("name", nargs="+", help="one or more scenarios; several lockstep ones run on one graph "
+                                            "(its nodes loaded per scenario, as dvsa paper does)")
     sc.add_argument("--scenarios", type=Path, default=None, help="scenario file (default: config/scenarios.yaml)")
     sc.add_argument("--params-file", type=Path, action="append", default=[])
     add_profile_option(sc)
@@ -176,33 +178,7 @@ def dispatch(args: argparse.Namespace) -> int:
         return runner.run_up(args.controller, args.mode, run_dir, files, args.network, print, external,
                              check_compose(args.compose, args.mode), compression)
     if args.command == "scenario":
-        scenario = scenarios.get(args.name, args.scenarios)
-        if args.controller is not None:
-            scenario = scenarios.for_controller(scenario, args.controller)
-        external = check_external(args.external, scenario.controller, "scenario")
-        compression = check_compression(args.compression, external)
-        files = [*profile_file(args.profile), *(check_file(f) for f in args.params_file)]
-        compose = check_compose(args.compose, scenario.mode)
-        run_dir = new_run_dir(args.runs, scenario.name)
-        elsewhere = f"; external: {', '.join(external)}" if external else ""
-        profile = f", profile {args.profile}" if args.profile else ""
-        print(f"running {scenario.name} ({scenario.controller}, {scenario.mode}, {scenario.duration:g} s{profile}{elsewhere})"
-              f" -> {run_dir}")
-        flag = threading.Event()
-        restore = runner.on_signals(flag)
-        try:
-            result = runner.run_scenario(scenario, run_dir, files, stop_flag=flag, network=args.network,
-                                         external=external, compose=compose,
-                                         compression=compression)
-        except runner.Stop:
-            print(f"stopped by signal; partial bag in {run_dir / 'bag'}", file=sys.stderr)
-            return 130
-        finally:
-            restore()
-        summary = analyze(result.bag, run_dir)
-        print_summary(summary)
-        print(f"{trust_line(summary)}\nbag: {result.bag}\nmetrics and figures: {run_dir}")
-        return 0
+        return run_scenarios(args)
     if args.command == "paper":
         profile_file(args.profile)  # refuse an unknown one (or a lossy composition) before anything starts
         check_compose(args.compose, "lockstep")
@@ -218,6 +194,46 @@ def dispatch(args: argparse.Namespace) -> int:
         print(trust_line(summary))
         return 0
     raise UsageError(f"unknown command {args.command!r}")
+
+
+def run_scenarios(args: argparse.Namespace) -> int:
+    """``dvsa scenario NAME...``: each recorded into its own run folder and analyzed. Several lockstep
+    scenarios (nothing external) share one graph (runner.Session): the same bags, no start-up each."""
+    chosen = [scenarios.get(name, args.scenarios) for name in args.name]  # every name checked first
+    if args.controller is not None:
+        chosen = [scenarios.for_controller(s, args.controller) for s in chosen]
+    checked = []
+    for scenario in chosen:
+        external = check_external(args.external, scenario.controller, "scenario")
+        checked.append((scenario, external, check_compose(args.compose, scenario.mode)))
+    compression = check_compression(args.compression, tuple(args.external))
+    files = [*profile_file(args.profile), *(check_file(f) for f in args.params_file)]
+    shared = len(chosen) > 1 and not args.external and all(s.mode == "lockstep" for s in chosen)
+    flag = threading.Event()
+    restore = runner.on_signals(flag)
+    try:
+        run_dirs = [new_run_dir(args.runs, s.name) for s in chosen]
+        with contextlib.ExitStack() as stack:
+            # The shared graph's one log (its container) goes with the first scenario's run folder.
+            session = stack.enter_context(runner.Session(run_dirs[0] / "logs", args.network)) if shared else None
+            for (scenario, external, compose), run_dir in zip(checked, run_dirs):
+                elsewhere = f"; external: {', '.join(external)}" if external else ""
+                profile = f", profile {args.profile}" if args.profile else ""
+                print(f"running {scenario.name} ({scenario.controller}, {scenario.mode}, {scenario.duration:g} s"
+                      f"{profile}{elsewhere}) -> {run_dir}")
+                try:
+                    result = runner.run_scenario(scenario, run_dir, files, stop_flag=flag, network=args.network,
+                                                 external=external, compose=compose, compression=compression,
+                                                 session=session)
+                except runner.Stop:
+                    print(f"stopped by signal; partial bag in {run_dir / 'bag'}", file=sys.stderr)
+                    return 130
+                summary = analyze(result.bag, run_dir)
+                print_summary(summary)
+                print(f"{trust_line(summary)}\nbag: {result.bag}\nmetrics and figures: {run_dir}")
+    finally:
+        restore()
+    return 0
 
 
 def check_file(path: Path) -> Path:
