@@ -1,8 +1,11 @@
 """``plant``: the emulated DVSA as a ROS node (an adapter around the pure :class:`~dvsa_sim.plant.Plant`).
 
-realtime: a loop thread steps on absolute 1 ms deadlines and publishes every step.
+realtime: a loop thread (:class:`~dvsa_sim.realtime.RealtimeStepper`) steps on absolute 1 ms
+deadlines and publishes every step.
 lockstep: the plant publishes ``/clock`` and a state, then steps only when the command answering
-that state's stamp arrives, inside the command callback (no thread hand-off).
+that state's stamp arrives, inside the command callback (no thread hand-off); a state nobody
+answered is announced again (:class:`~dvsa_sim.lockstep.LockstepWatch`).
+Messages are converted by :mod:`dvsa_sim.plant_msgs`, the status assembled by :mod:`dvsa_sim.plant_status`.
 """
 from __future__ import annotations
 
@@ -21,19 +24,18 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from . import plant_msgs, plant_params
+from . import plant_msgs, plant_params, plant_status
 from .clutch import plan_from_message
 from .deadline import DeadlineScheduler
 from .errors import DvsaInputError
 from .lockstep import LockstepWatch
 from .model import JOINTS
 from .plant import Event
+from .realtime import RealtimeStepper
 
 
 class PlantNode(Node):
-    # lockstep: a state nobody answered is published again after this long [wall s], so a
-    # subscriber that matched after the first publish (discovery) still gets it.
-    ANNOUNCE_PERIOD = 0.1
+    ANNOUNCE_PERIOD = 0.1  # lockstep: a state nobody answered is published again after this long [wall s]
     DIAGNOSTICS_PERIOD = 1.0  # wall s
 
     def __init__(self, **kwargs: Any) -> None:
@@ -46,16 +48,14 @@ class PlantNode(Node):
         self.plant = plant_params.make_plant(config)
         self.actuator = self.plant.actuator
         self._lock = threading.RLock()
-        self.rejected = 0
+        self.rejected = self._command_publishers = 0
         self.watch = LockstepWatch(self.ANNOUNCE_PERIOD, s.lockstep_timeout, time.monotonic())
-        self._command_publishers = 0
+        self.stepper: RealtimeStepper | None = None
 
         self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
         self._state_pub = self.create_publisher(ActuatorState, names.ACTUATOR_STATE, qos.STREAM)
         self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STREAM)
-        self._joint_msg = JointState(name=list(JOINTS))
-        self._state_msg = ActuatorState()
-        self._clock_msg = Clock()
+        self._joint_msg, self._state_msg, self._clock_msg = JointState(name=list(JOINTS)), ActuatorState(), Clock()
         self.create_subscription(JointState, names.TORQUE_COMMAND, self._on_command, qos.COMMAND)
         self.create_subscription(ClutchState, names.CLUTCH_STATE, self._on_clutch_state, qos.LATCHED)
         self.create_service(Clamp, names.CLAMP, self._on_clamp)
@@ -63,22 +63,17 @@ class PlantNode(Node):
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS, qos.DIAGNOSTICS)
         self.create_timer(self.DIAGNOSTICS_PERIOD, self._publish_diagnostics)
 
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self.scheduler: DeadlineScheduler | None = None
         self.get_logger().info(plant_params.describe(config))
-        if self.mode == "realtime":
-            self.plant.start(self.get_clock().now().nanoseconds)
-            self._publish()
-            self.scheduler = DeadlineScheduler(self.actuator.dt, time.monotonic(), self.max_catch_up)
-            self._reported_skips = 0
-            # A loop thread on absolute deadlines: an executor timer stepping the same way measured
-            # no better here (latency and jitter are set by the host's load), and rclpy timers drop ticks.
-            self._thread = threading.Thread(target=self._realtime_loop, name="plant-loop", daemon=True)
-            self._thread.start()
-        else:
+        if self.mode == "lockstep":
             self._publish()
             self.create_timer(self.ANNOUNCE_PERIOD / 2, self._check_lockstep)
+            return
+        self.plant.start(self.get_clock().now().nanoseconds)
+        self._publish()
+        self.stepper = RealtimeStepper(DeadlineScheduler(self.actuator.dt, time.monotonic(), self.max_catch_up),
+                                       self._advance, self.plant.skip, self._lock, self.get_logger().warning,
+                                       ended=lambda exc: isinstance(exc, RCLError) and not self.context.ok())
+        self.stepper.start()
 
     # -- stepping ------------------------------------------------------------------------------
     def _log(self, events: list[Event]) -> None:
@@ -111,7 +106,7 @@ class PlantNode(Node):
         if self._clock_pub is not None and self._clock_pub.get_subscription_count():
             self._clock_msg.clock = stamp
             self._clock_pub.publish(self._clock_msg)
-        sch = self.scheduler
+        sch = self.stepper.scheduler if self.stepper is not None else None
         plant_msgs.fill_actuator_state(self._state_msg, stamp, s, self.plant.tripped, sch.late_steps if sch else 0,
                                        sch.skipped_steps if sch else 0, self.rejected)
         if self._state_pub.get_subscription_count():
@@ -122,80 +117,49 @@ class PlantNode(Node):
         if not announce:
             self.plant.published(now)
 
-    def _realtime_loop(self) -> None:
-        while not self._stop.is_set():
-            wait = self.scheduler.next_deadline() - time.monotonic()
-            if wait > 0 and self._stop.wait(wait):
-                break
-            try:
-                self._run_due()
-            except RCLError:
-                if self.context.ok():
-                    raise
-                return  # the context was shut down under us (an embedding program): close() follows
-
-    def _run_due(self) -> None:
-        """Run every step due by now (absolute deadlines: late ones back to back, counted)."""
-        before = self.scheduler.skipped_steps
-        due = self.scheduler.due(time.monotonic())
-        with self._lock:
-            self.plant.skip(self.scheduler.skipped_steps - before)
-            for _ in range(due):
-                self._advance()
-        if self.scheduler.skipped_steps != self._reported_skips:
-            self._reported_skips = self.scheduler.skipped_steps
-            self.get_logger().warning(
-                f"fell more than {self.max_catch_up} steps behind: skipped {self._reported_skips} steps "
-                f"({self._reported_skips * self.actuator.dt:.3f} s of emulated time) so far")
-
     def _check_lockstep(self) -> None:
         with self._lock:
             announce, events = self.watch.check(time.monotonic(), self.plant.stamp_ns, self.plant.at_end,
-                                              started=self.actuator.step_count > 0)
+                                                started=self.actuator.step_count > 0)
             self._log(events)
             if announce:
                 self._publish(announce=True)
 
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            publishers = self.count_publishers(f"{names.NAMESPACE}/{names.TORQUE_COMMAND}")
+            if (warning := plant_status.publishers_warning(publishers, self._command_publishers)) is not None:
+                self.get_logger().warning(warning)
+            self._command_publishers = publishers
+            stamp = self.get_clock().now().to_msg()  # taken with the counts, for drift checks
+            problems, values = plant_status.report(self.plant, self.stepper, self.watch, time.monotonic(),
+                                                   self.rejected, publishers)
+        status = diagnostics.report(f"{names.NAMESPACE}/{names.PLANT}", problems, "stepping", values)
+        self._diagnostics_pub.publish(diagnostics.array(stamp, status))
+
     # -- inputs --------------------------------------------------------------------------------
-    def _reject(self, what: str, reason: str) -> None:
-        self.rejected += 1
-        self.get_logger().warning(f"{what} refused ({self.rejected} so far): {reason}", throttle_duration_sec=1.0)
+    def _take(self, what: str, convert: Callable[[Any], Any], msg: Any) -> Any:
+        """``convert(msg)``; None for an input it refuses (counted, and logged at most once a second)."""
+        try:
+            return convert(msg)
+        except DvsaInputError as exc:
+            self.rejected += 1
+            self.get_logger().warning(f"{what} refused ({self.rejected} so far): {exc}", throttle_duration_sec=1.0)
+            return None
 
     def _on_command(self, msg: JointState) -> None:
-        try:
-            torque, stamp_ns = plant_msgs.command(msg)
-        except DvsaInputError as exc:
-            self._reject("torque_command", str(exc))
+        if (command := self._take("torque_command", plant_msgs.command, msg)) is None:
             return
         with self._lock:
             if self.plant.lockstep and self._joint_pub.get_subscription_count() < self.min_subscribers:
                 return  # the waiting state is announced again until everyone is matched
-            taken, events = self.plant.offer_command(torque, stamp_ns, time.monotonic())
+            taken, events = self.plant.offer_command(*command, time.monotonic())
             if self.plant.lockstep and taken:  # it stepped: publish the new state
                 self._log(events)
                 self._publish()
 
-    def _publish_diagnostics(self) -> None:
-        with self._lock:
-            publishers = self.count_publishers(f"{names.NAMESPACE}/{names.TORQUE_COMMAND}")
-            if publishers > 1 and publishers != self._command_publishers:
-                self.get_logger().warning(f"{publishers} publishers on torque_command: the command with the "
-                                          "newest stamp wins; stop all but one controller")
-            self._command_publishers = publishers
-            stamp = self.get_clock().now().to_msg()  # taken with the counts, for drift checks
-            sch = self.scheduler
-            problems, values = self.plant.report(
-                late=sch.late_steps if sch else 0, skipped=sch.skipped_steps if sch else 0,
-                behind=sch.behind(time.monotonic()) if sch else 0, rejected=self.rejected, publishers=publishers,
-                waiting=self.watch.timed_out)
-        status = diagnostics.report(f"{names.NAMESPACE}/{names.PLANT}", problems, "stepping", values)
-        self._diagnostics_pub.publish(diagnostics.array(stamp, status))
-
     def _on_clutch_state(self, msg: ClutchState) -> None:
-        try:
-            plan = plan_from_message(msg)
-        except DvsaInputError as exc:
-            self._reject("clutch_state", str(exc))
+        if (plan := self._take("clutch_state", plan_from_message, msg)) is None:
             return
         with self._lock:
             events = self.plant.set_plan(plan)
@@ -221,15 +185,14 @@ class PlantNode(Node):
                     self._publish()
         except DvsaInputError as exc:
             response.success, response.message = False, str(exc)
-            return response
-        response.success, response.message = True, message
-        self.get_logger().info(log)
+        else:
+            response.success, response.message = True, message
+            self.get_logger().info(log)
         return response
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+        if self.stepper is not None:
+            self.stepper.close()
 
 
 def main(args: list[str] | None = None) -> int:

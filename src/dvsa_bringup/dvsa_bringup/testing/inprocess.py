@@ -9,23 +9,27 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 from dvsa_common import names, qos
 from dvsa_common.rosutil import make_executor, to_ns
-from dvsa_control.controller_node import ControllerNode
 from dvsa_interfaces.srv import ScheduleStiffness
-from dvsa_sim.clutch_manager_node import ClutchManagerNode
-from dvsa_sim.plant_node import PlantNode
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from ..recorder_node import RecorderNode
+from ..container import component
 from ..scenarios import Scenario
 from ..supervisor import reference_message
+
+if TYPE_CHECKING:  # never imported at run time: the nodes are built through the component registry
+    from dvsa_control.controller_node import ControllerNode
+    from dvsa_sim.clutch_manager_node import ClutchManagerNode
+    from dvsa_sim.plant_node import PlantNode
+
+    from ..recorder_node import RecorderNode
 
 
 class GraphTimeout(AssertionError):
@@ -76,20 +80,21 @@ class InProcessGraph:
 
     def controller(self, kind: str, **params: Any) -> ControllerNode:
         """The generic controller node running the registered ``kind``, on the graph's clock."""
-        return self.add(ControllerNode(kind, context=self.context,
-                                       parameter_overrides=overrides({"use_sim_time": True, **params})))
+        return self.add(component("controller")(kind, context=self.context,
+                                                parameter_overrides=overrides({"use_sim_time": True, **params})))
 
     def clutch_manager(self, **params: Any) -> ClutchManagerNode:
-        return self.add(ClutchManagerNode(context=self.context,
-                                          parameter_overrides=overrides({"use_sim_time": True, **params})))
+        return self.add(component("clutch_manager")(context=self.context,
+                                                    parameter_overrides=overrides({"use_sim_time": True, **params})))
 
     def plant(self, **params: Any) -> PlantNode:
         """The plant, lockstep unless ``mode`` says otherwise."""
-        return self.add(PlantNode(context=self.context, parameter_overrides=overrides({"mode": "lockstep", **params})))
+        return self.add(component("plant")(context=self.context,
+                                           parameter_overrides=overrides({"mode": "lockstep", **params})))
 
     def recorder(self, output: Path, **params: Any) -> RecorderNode:
         """A recorder writing the bag folder ``output`` (must not exist); closed with the graph."""
-        return self.add(RecorderNode(context=self.context, parameter_overrides=overrides(
+        return self.add(component("recorder")(context=self.context, parameter_overrides=overrides(
             {"output": str(output), "use_sim_time": True, **params})))
 
     # -- inputs -----------------------------------------------------------------------------------
@@ -122,7 +127,7 @@ class InProcessGraph:
             self.publish_reference(reference, start)
         if schedule:
             self.schedule([start + t for t, _ in schedule], [b for _, b in schedule])
-        listeners = [n for n in self.nodes if isinstance(n, ControllerNode)]
+        listeners = [n for n in self.nodes if isinstance(n, component("controller"))]
         self.spin_until(lambda: manager.plan is not None and all(
             c.loop.plan is not None and len(c.loop.plan.schedule) == len(schedule)
             and (reference is None or c.loop.holder.trajectory is not None) for c in listeners),
