@@ -10,7 +10,7 @@ are exact. Things worth a log line (watchdog trips, clutch switches) are returne
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -26,6 +26,15 @@ class Event:
 
     level: str
     message: str
+
+
+def log_events(events: Iterable[Event], logger: Any) -> None:
+    """Each of ``events`` through ``logger`` (an rclpy logger: one severity per call site, hence two)."""
+    for e in events:
+        if e.level == "warning":
+            logger.warning(e.message)
+        else:
+            logger.info(e.message)
 
 
 class Sensor:

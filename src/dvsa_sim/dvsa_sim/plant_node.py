@@ -30,7 +30,7 @@ from .deadline import DeadlineScheduler
 from .errors import DvsaInputError
 from .lockstep import LockstepWatch
 from .model import JOINTS
-from .plant import Event
+from .plant import Event, log_events
 from .realtime import RealtimeStepper
 
 
@@ -77,11 +77,7 @@ class PlantNode(Node):
 
     # -- stepping ------------------------------------------------------------------------------
     def _log(self, events: list[Event]) -> None:
-        for e in events:  # rclpy wants one severity per call site
-            if e.level == "warning":
-                self.get_logger().warning(e.message)
-            else:
-                self.get_logger().info(e.message)
+        log_events(events, self.get_logger())
 
     def _advance(self) -> None:
         """One plant step with the held command (or zero), then publish the new state."""
