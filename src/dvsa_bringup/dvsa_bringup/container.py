@@ -103,16 +103,28 @@ class Container:
 
     def unload(self, name: str) -> None:
         node = self.nodes.pop(name)
+        # Its subscriptions go first, while the node is still on the executor (destroying an entity of
+        # a spinning node is an ordinary runtime change for it); then the events queued meanwhile run.
+        # Taken off the executor with live subscriptions, the EventsExecutor of these wheels kept
+        # delivering their events and raised InvalidHandle for each once the node was destroyed.
+        for sub in list(node.subscriptions):
+            node.destroy_subscription(sub)
+        self._drain()
         self.executor.remove_node(node)
-        # Events already queued for it (at 1 kHz, dozens) must run before it is destroyed: a queued
-        # event of a destroyed subscription raises InvalidHandle out of the executor.
-        deadline = time.monotonic() + self.DRAIN
-        while (started := time.monotonic()) < deadline:
-            self.executor.spin_once(timeout_sec=0.005)
-            if time.monotonic() - started >= 0.005:
-                break  # a slice with nothing to run: the queue is empty
+        self._drain()
         close_node(node)
         say(f"unloaded {name}")
+
+    def _drain(self) -> None:
+        """Spin until a slice finds nothing to run, for at most DRAIN wall seconds."""
+        deadline = time.monotonic() + self.DRAIN
+        while (started := time.monotonic()) < deadline:
+            try:
+                self.executor.spin_once(timeout_sec=0.005)
+            except InvalidHandle:  # a message taken before its subscription went: nobody to give it to
+                continue
+            if time.monotonic() - started >= 0.005:
+                break
 
     def unload_all(self) -> None:
         for name in reversed(list(self.nodes)):

@@ -100,10 +100,15 @@ def take_newest(subscription: Any, msg: Any) -> tuple[Any, int]:
     but EventsExecutor delivers nothing on one with these wheels, so the queue is drained here,
     the way rclpy's executors take messages.)
     """
+    from rclpy.exceptions import InvalidHandle
+
     skipped = 0
-    with subscription.handle:
-        while (taken := subscription.handle.take_message(subscription.msg_type, subscription.raw)) is not None:
-            msg, skipped = taken[0], skipped + 1
+    try:
+        with subscription.handle:
+            while (taken := subscription.handle.take_message(subscription.msg_type, subscription.raw)) is not None:
+                msg, skipped = taken[0], skipped + 1
+    except InvalidHandle:  # destroyed after the executor took ``msg`` (a node being unloaded): nothing newer
+        pass
     return msg, skipped
 
 
