@@ -78,6 +78,30 @@ def test_a_study_killed_mid_way_resumes_to_the_identical_table(tmp_path):
     assert got.equals(want)  # exactly: same samples, same chunking, same arithmetic
 
 
+def test_one_client_runs_the_same_study_again_on_a_one_worker_local_cluster(tmp_path):
+    # Runs after the first once lost their scattered study to the previous run's release ("lost
+    # dependencies", every time here with 6 runs back to back): each call now has keys of its own.
+    from dvsa_bringup.study import execute, spec
+
+    study = tmp_path / "again.yaml"
+    study.write_text(STUDY % 8)
+    s = spec.load(study)
+    want = execute.ChunkStore(tmp_path / "local", s)
+    execute.execute(s, want)
+    client = execute.connect(None, 1)
+    try:
+        client.wait_for_workers(1, timeout=60)
+        stores = [execute.ChunkStore(tmp_path / f"dask{i}", s) for i in range(6)]
+        for store in stores:  # back to back: the previous call's releases still in flight
+            assert execute.execute(s, store, client) == 16
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()
+    for store in stores:
+        assert store.table().equals(want.table())
+
+
 def test_study_with_the_scheduler_on_one_host_and_the_worker_on_another(two_hosts, tmp_path):  # noqa: F811
     study = tmp_path / "netns.yaml"
     study.write_text(STUDY % 16)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
@@ -100,8 +101,14 @@ def execute(study: Study, store: ChunkStore, client=None,
         return sum(c.stop - c.start for c in todo)
     from distributed import as_completed
 
-    [study_f] = client.scatter([study], broadcast=True)
-    keys = [f"dvsa-study-{c.file(study)[:-8]}" for c in todo]
+    # Keys of this call alone. scatter's default key is the study's hash: a second run of the same
+    # study on one client (a bench, a notebook) re-scattered under the old key while the release
+    # of the previous call's future was still on its way, and the scheduler then dropped the
+    # fresh copy and cancelled every chunk ("lost dependencies"; dask/distributed#8576). The
+    # chunk tasks take the same token so no call ever shares a key with an earlier one.
+    token = uuid.uuid4().hex[:8]
+    [study_f] = client.scatter([study], broadcast=True, hash=False)
+    keys = [f"dvsa-study-{c.file(study)[:-8]}-{token}" for c in todo]
     futures = client.map(run_chunk, [study_f] * len(todo), [c.controller for c in todo],
                          [c.start for c in todo], [c.stop for c in todo], key=keys, retries=2)
     by_key = dict(zip(keys, todo))
