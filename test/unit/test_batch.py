@@ -78,10 +78,21 @@ def test_unstable_designs_are_flagged_even_when_saturation_bounds_them():
     got = batch.simulate_batch("ctc", [TRUTH] * 2, [TRUTH, stiff], batch.schedule(DEFLECTION, 7, 1.0))
     assert got.spectral_radius[0] < 1 and got.spectral_radius[1] > 1.2
     assert not got.diverged.any() and got.time_at_limit[1] > 0.1
-    # LQR designed on I_m 100x too small: the error runs away past DIVERGED_ERROR.
+    # LQR designed on I_m 100x too small: linearly unstable; the limit and the servo's conditional
+    # integration keep it near 0.3 rad (simulate() the same), so again only the radius tells.
     light = dataclasses.replace(TRUTH, motor_inertia=0.01 * TRUTH.motor_inertia)
     got = batch.simulate_batch("lqr", [TRUTH], [light], batch.schedule(DEFLECTION, 7, 1.0))
-    assert got.diverged[0] and got.spectral_radius[0] > 1
+    assert got.spectral_radius[0] > 1 and 0.1 < got.max_error.max() < batch.DIVERGED_ERROR
+
+
+@pytest.mark.parametrize("kind", ["lqr", "ctc"])
+def test_saturated_runs_equal_scalar_simulate_including_the_lqr_anti_windup(kind):
+    big = paper_reference(load_angle=math.radians(50.0))  # 10x the paper's move: at the limit for > 1 s
+    est = [dataclasses.replace(TRUTH, motor_inertia=1.3 * TRUTH.motor_inertia, k0=0.9 * TRUTH.k0)]
+    got = batch.simulate_batch(kind, [TRUTH], est, batch.schedule(big, SWITCHING, 3.5), record=True)
+    ref = simulate(make_controller(kind, est[0], 1e-3), big, SWITCHING, 3.5, TRUTH)
+    assert got.time_at_limit[0] > 1.0
+    assert np.abs(ref.q - got.q[:, :, 0]).max() < 1e-9  # without the conditional integration: 0.5 rad
 
 
 def test_controllers_that_are_not_array_maths_fall_back():
@@ -89,3 +100,17 @@ def test_controllers_that_are_not_array_maths_fall_back():
     assert not batch.batchable("lqr", {"underactuated": True}, TRUTH)
     assert not batch.batchable("mpc", {}, TRUTH)
     assert not batch.batchable("ctc", {}, dataclasses.replace(TRUTH, backlash=1e-3))
+
+
+def test_stacked_matrix_exponential_equals_scipy():
+    from scipy.linalg import expm
+
+    from dvsa_sim import model
+
+    blocks = np.zeros((24, 6, 6))
+    for i, (p, bits) in enumerate((p, b) for p in mismatched(3, spread=0.5) for b in range(8)):
+        blocks[i, :4, :4], blocks[i, :4, 4:] = model.state_space(p, bits)
+    blocks *= 1e-3
+    got, want = batch.expm_stack(blocks), expm(blocks)
+    # Each matrix its own scaling, as scipy: equal to rounding (seen: 4e-16).
+    assert (np.abs(got - want).max(axis=(1, 2)) / np.abs(want).max(axis=(1, 2))).max() < 1e-14

@@ -26,7 +26,6 @@ import numpy as np
 from dvsa_sim import model
 from dvsa_sim.clutch import ClutchPlan
 from dvsa_sim.model import ActuatorParams
-from scipy.linalg import expm
 
 from .ctc import DEFAULT_KD, DEFAULT_KP, check_gains
 from .errors import DesignError
@@ -68,7 +67,7 @@ def schedule(trajectory: CubicTrajectory, plan: ClutchPlan | int, duration: floa
     """The stamps of a run as ``simulate()`` evaluates them (reference from t = 0, plan with dt/2 tolerance)."""
     plan = ClutchPlan(plan) if isinstance(plan, int) else plan
     n = int(round(duration / dt))
-    t = np.arange(n + 1) * dt
+    t = np.arange(n + 1) * int(round(dt * 1e9)) * 1e-9  # the stamps as simulate() and the graph have them
     refs = [trajectory.reference(tk - 0.0) for tk in t]
     bits = np.array([plan.bits_at(tk, tolerance=0.5 * dt) for tk in t], dtype=int)
     return Schedule(dt, bits, np.array([r.position for r in refs]), np.array([r.velocity for r in refs]),
@@ -78,13 +77,50 @@ def schedule(trajectory: CubicTrajectory, plan: ClutchPlan | int, duration: floa
 def discretize(params: Sequence[ActuatorParams], bits: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH (Ad (S,4,4), Bd (S,4,2)) of eq. 18 for each sample, equal samples computed once."""
     unique: dict[ActuatorParams, int] = {}
-    index = np.array([unique.setdefault(p, len(unique)) for p in params])
+    by_id: dict[int, int] = {}  # the same object again (a study's one truth) skips hashing its fields
+    index = np.array([by_id[id(p)] if id(p) in by_id else by_id.setdefault(id(p), unique.setdefault(p, len(unique)))
+                      for p in params])
     n, m = 4, 2
     block = np.zeros((len(unique), n + m, n + m))
     for p, i in unique.items():
         block[i, :n, :n], block[i, :n, n:] = model.state_space(p, bits)
-    e = expm(block * dt)  # scipy: one exponential per stacked matrix
+    e = expm_stack(block * dt)
     return e[index, :n, :n], e[index, :n, n:]
+
+
+_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0, 129060195264000.0,
+           10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+_THETA13 = 5.371920351148152
+
+
+def expm_stack(a: np.ndarray) -> np.ndarray:
+    """exp of every matrix of ``a`` (S, n, n) as array operations over the stack: Pade 13 with
+    scaling and squaring, each matrix scaled by its own ``||A^k||^(1/k)`` bound (Al-Mohy and
+    Higham 2009, as scipy; without their extra ``ell`` term, which only adds squarings).
+
+    ``scipy.linalg.expm`` takes stacks too but loops over them in Python (~30 us a matrix here,
+    most of an LQR design per sample); this agrees with it to a few 1e-16 relative.
+    """
+    def norm(x: np.ndarray) -> np.ndarray:  # 1-norm of each matrix
+        return np.abs(x).sum(axis=1).max(axis=1)
+
+    a2 = a @ a
+    a4 = a2 @ a2
+    a6 = a4 @ a2
+    a8 = a4 @ a4
+    eta = np.maximum(norm(a8) ** (1 / 8), norm(a8 @ a2) ** (1 / 10))
+    s = np.maximum(0, np.ceil(np.log2(np.maximum(eta, 1e-300) / _THETA13))).astype(int)
+    f = (2.0 ** -s)[:, None, None]
+    a, a2, a4, a6 = a * f, a2 * f**2, a4 * f**4, a6 * f**6
+    b = _PADE13
+    eye = np.eye(a.shape[-1])
+    u = a @ (a6 @ (b[13] * a6 + b[11] * a4 + b[9] * a2) + b[7] * a6 + b[5] * a4 + b[3] * a2 + b[1] * eye)
+    v = a6 @ (b[12] * a6 + b[10] * a4 + b[8] * a2) + b[6] * a6 + b[4] * a4 + b[2] * a2 + b[0] * eye
+    r = np.linalg.solve(v - u, v + u)
+    for i in range(int(s.max(initial=0))):
+        more = s > i
+        r[more] = r[more] @ r[more]
+    return r
 
 
 def dare_batch(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, tol: float = 1e-13,
@@ -106,8 +142,8 @@ def dare_batch(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, tol: 
     ak = a.copy()
     for _ in range(max_iter):
         w = eye + g @ h
-        wa = np.linalg.solve(w, ak)
-        wg = np.linalg.solve(w, g)
+        both = np.linalg.solve(w, np.concatenate([ak, g], axis=2))  # one factorization for both
+        wa, wg = both[:, :, :n], both[:, :, n:]
         akt = np.swapaxes(ak, 1, 2)
         h_new = h + akt @ h @ wa
         g = g + ak @ wg @ akt
@@ -123,6 +159,12 @@ def dare_batch(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray, tol: 
 def lqr_gains(estimates: Sequence[ActuatorParams], bits: int, dt: float, q_weight=DEFAULT_Q,
               r_weight=DEFAULT_R) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The servo gains of ``lqr.design_lqr_servo`` for every sample: K (S,2,4), K_I (S,2,2), poles (S,6)."""
+    k, ki, closed = _servo_gains(estimates, bits, dt, q_weight, r_weight)
+    return k, ki, np.linalg.eigvals(closed)
+
+
+def _servo_gains(estimates, bits, dt, q_weight, r_weight) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """K (S,2,4), K_I (S,2,2) and the designed closed loop (S,6,6) (its poles cost an eig: only on demand)."""
     qw, rw = np.asarray(q_weight, float), np.asarray(r_weight, float)
     qm, rm = check_weights(weight_matrix(qw, 6, "Q") if qw.ndim < 2 else qw,
                            weight_matrix(rw, 2, "R") if rw.ndim < 2 else rw, bits)
@@ -135,8 +177,7 @@ def lqr_gains(estimates: Sequence[ActuatorParams], bits: int, dt: float, q_weigh
     x = dare_batch(phi, gamma, qm, rm)
     gt = np.swapaxes(gamma, 1, 2)
     k_hat = np.linalg.solve(rm + gt @ x @ gamma, gt @ x @ phi)
-    poles = np.linalg.eigvals(phi - gamma @ k_hat)
-    return k_hat[:, :, :4], -k_hat[:, :, 4:], poles
+    return k_hat[:, :, :4], -k_hat[:, :, 4:], phi - gamma @ k_hat
 
 
 @dataclass(frozen=True)
@@ -188,37 +229,60 @@ class BatchResult:
 
 
 class _Law:
-    """A batched control law: gains per level; ``torque`` answers measured ``qm`` (true ``q`` for rates)."""
+    """A batched control law: ``u = G[level] z`` over its own state vector ``z`` (samples last).
 
-    def start(self, level: int, qm: np.ndarray) -> None: ...
+    ``z`` holds the measured state and whatever else the law adds linearly (the preload it
+    cancels, feedforward, integrators), so one ``einsum`` answers a step for every sample.
+    """
 
-    def torque(self, k: int, level: int, qm: np.ndarray, q: np.ndarray, c_hat: np.ndarray) -> np.ndarray: ...
+    def start(self, level: int, qm: np.ndarray, c_hat: np.ndarray) -> None: ...
+
+    def switch(self, level: int, c_hat: np.ndarray) -> None:
+        """The clutches changed: ``c_hat`` (S,) is the preload [N*m] the law now cancels."""
+
+    def torque(self, k: int, level: int, qm: np.ndarray) -> np.ndarray:
+        """(2, S) unsaturated torques answering the measured state ``qm`` (4, S) at stamp k."""
 
     def closed_loop(self, level: int, ad: np.ndarray, bd: np.ndarray) -> np.ndarray:
         """(S, nz, nz) the linear closed loop on the true (Ad, Bd), saturation and preload aside."""
 
 
 class _LqrLaw(_Law):
+    """``lqr.LqrServo`` (fully actuated, no delay): ``u = -K q + K_I xi - [c, -c]``, and the integrator
+    ``xi += dt (r - theta)`` unless a torque beyond the limit would be pushed further (its
+    conditional integration), z = [q; xi; c]."""
+
     def __init__(self, est: Sequence[ActuatorParams], levels: Sequence[int], sched: Schedule, q_weight, r_weight):
         self.sched, self.dt = sched, sched.dt
-        self.k, self.ki = {}, {}
-        self.kz = {}
+        self.limit = np.array([p.torque_limit for p in est])  # the servo's own limit (its anti-windup)
+        self.k, self.ki, self.kit, self.g = {}, {}, {}, {}
         for lvl in levels:
-            k, ki, _ = lqr_gains(est, lvl, sched.dt, q_weight, r_weight)
+            k, ki = _servo_gains(est, lvl, sched.dt, q_weight, r_weight)[:2]
             self.k[lvl], self.ki[lvl] = k, ki
-            self.kz[lvl] = np.ascontiguousarray(np.concatenate([-k, ki], axis=2).transpose(1, 2, 0))
-        self.z = None
+            self.kit[lvl] = np.ascontiguousarray(ki.transpose(1, 2, 0))
+            preload = np.broadcast_to(np.array([-1.0, 1.0])[None, :, None], (len(est), 2, 1))
+            self.g[lvl] = np.ascontiguousarray(np.concatenate([-k, ki, preload], axis=2).transpose(1, 2, 0))
+        self.z = np.zeros((7, len(est)))
 
-    def start(self, level: int, qm: np.ndarray) -> None:
+    def start(self, level, qm, c_hat):
         xi = np.linalg.solve(self.ki[level], np.einsum("sij,js->si", self.k[level], qm)[:, :, None])[:, :, 0]
-        self.z = np.concatenate([qm, xi.T])
+        self.z[:4], self.z[4:6], self.z[6] = qm, xi.T, c_hat
 
-    def torque(self, k, level, qm, q, c_hat):
-        self.z[:4] = qm
-        u = np.einsum("ijs,js->is", self.kz[level], self.z)
-        u[0] -= c_hat
-        u[1] += c_hat
-        self.z[4:] += self.dt * (self.sched.position[k][:, None] - qm[0::2])
+    def switch(self, level, c_hat):
+        self.z[6] = c_hat
+
+    def torque(self, k, level, qm):
+        z = self.z
+        z[:4] = qm
+        u = np.einsum("ijs,js->is", self.g[level], z)
+        inc = self.sched.position[k][:, None] - qm[0::2]
+        inc *= self.dt
+        beyond = np.abs(u) > self.limit
+        if beyond.any():  # rare: only then is the direction of the increment needed
+            push = np.einsum("ijs,js->is", self.kit[level], inc)
+            hold = (beyond & (push * u > 0)).any(axis=0)
+            inc[:, hold] = 0.0
+        z[4:6] += inc
         return u
 
     def closed_loop(self, level: int, ad: np.ndarray, bd: np.ndarray) -> np.ndarray:
@@ -231,41 +295,61 @@ class _LqrLaw(_Law):
 
 
 class _CtcLaw(_Law):
+    """``ctc.ComputedTorque`` (fully actuated): ``u = M_hat (a - kd (omega - v) - kp (theta - p))
+    + B_hat omega + K_hat (mid-step deflection) - [c, -c]``, linear in z = [q; c; a + kd v + kp p]."""
+
     def __init__(self, est: Sequence[ActuatorParams], levels: Sequence[int], sched: Schedule, kp, kd):
         self.sched, self.dt = sched, sched.dt
-        self.kp, self.kd = (g[:, None] for g in check_gains(kp, kd))
+        self.kp, self.kd = check_gains(kp, kd)
         self.mass = np.array([[p.motor_inertia for p in est], [p.load_inertia for p in est]])
         self.damping = np.array([[p.motor_damping for p in est], [p.load_damping for p in est]])
         self.nk = {lvl: np.array([p.gear_ratio * model.k_eq(lvl, p.k0) for p in est]) for lvl in levels}
+        # The reference's part of t_hat per stamp, (n+1, 2).
+        self.feedforward = sched.acceleration + self.kd * sched.velocity + self.kp * sched.position
+        self.g = {}
+        for lvl in levels:
+            g = np.zeros((2, 7, len(est)))
+            g[:, :4] = self._state_gain(lvl).transpose(1, 2, 0)
+            g[:, 4] = [[-1.0], [1.0]]
+            g[0, 5], g[1, 6] = self.mass
+            self.g[lvl] = g
+        self.z = np.zeros((7, len(est)))
 
-    def start(self, level, qm):
-        pass
+    def _state_gain(self, level: int) -> np.ndarray:
+        """(S, 2, 4): the torques' dependence on [theta_m, omega_m, theta_L, omega_L]."""
+        nk, h = self.nk[level], 0.5 * self.dt
+        m, d, kp, kd = self.mass, self.damping, self.kp, self.kd
+        f = np.zeros((nk.shape[0], 2, 4))
+        f[:, 0] = np.stack([-m[0] * kp[0] + nk, -m[0] * kd[0] + d[0] + h * nk, -nk, -h * nk], axis=1)
+        f[:, 1] = np.stack([-nk, -h * nk, -m[1] * kp[1] + nk, -m[1] * kd[1] + d[1] + h * nk], axis=1)
+        return f
 
-    def torque(self, k, level, qm, q, c_hat):
-        s = self.sched
-        theta, omega = qm[0::2], q[1::2]
-        t_hat = s.acceleration[k][:, None] - self.kd * (omega - s.velocity[k][:, None]) \
-            - self.kp * (theta - s.position[k][:, None])
-        mid = theta[0] - theta[1] + 0.5 * self.dt * (omega[0] - omega[1])
-        u = self.mass * t_hat + self.damping * omega
-        spring = self.nk[level] * mid
-        u[0] += spring - c_hat
-        u[1] += -spring + c_hat
-        return u
+    def start(self, level, qm, c_hat):
+        self.z[4] = c_hat
+
+    def switch(self, level, c_hat):
+        self.z[4] = c_hat
+
+    def torque(self, k, level, qm):
+        z = self.z
+        z[:4] = qm
+        z[5:7] = self.feedforward[k][:, None]
+        return np.einsum("ijs,js->is", self.g[level], z)
 
     def closed_loop(self, level, ad, bd):
-        nk, h = self.nk[level], 0.5 * self.dt
-        f = np.zeros((ad.shape[0], 2, 4))
-        m, d, kp, kd = self.mass.T, self.damping.T, self.kp[:, 0], self.kd[:, 0]
-        f[:, 0] = np.stack([-m[:, 0] * kp[0] + nk, -m[:, 0] * kd[0] + d[:, 0] + h * nk, -nk, -h * nk], axis=1)
-        f[:, 1] = np.stack([-nk, -h * nk, -m[:, 1] * kp[1] + nk, -m[:, 1] * kd[1] + d[:, 1] + h * nk], axis=1)
-        return ad + bd @ f
+        return ad + bd @ self._state_gain(level)
 
 
 def _preload(bits: int, phi: np.ndarray, gear: np.ndarray, k0: np.ndarray) -> np.ndarray:
     """model.preload_torque for every sample: phi (3, S), gear ratio and K0 (S,) [N*m]."""
     on = np.array([2.0**i if b else 0.0 for i, b in enumerate(model.engaged(bits))])
     return gear * k0 * (on @ phi)
+
+
+BLOCK = 32
+"""Stamps whose states and torques are buffered before the metrics take them in one go: the
+per-step numpy calls are what bounds a step (a few us each, whatever S), so the loop keeps
+only the law, the saturation and the transition; 32 x 6 x S floats stay in cache."""
 
 
 def simulate_batch(kind: str, truth: Sequence[ActuatorParams], estimates: Sequence[ActuatorParams],
@@ -300,7 +384,10 @@ def simulate_batch(kind: str, truth: Sequence[ActuatorParams], estimates: Sequen
     meas = measurement or Measurement()
     s, n, dt = len(truth), sched.steps, sched.dt
     disc = {lvl: discretize(truth, lvl, dt) for lvl in sched.levels}
-    step = {lvl: np.ascontiguousarray(np.concatenate(disc[lvl], axis=2).transpose(1, 2, 0)) for lvl in disc}
+    # [Ad | Bd | Bd (1, -1)] acting on w = [q; u; c]: the plant adds the preload pair (c, -c) to u.
+    step = {lvl: np.concatenate([ad, bd, bd[:, :, :1] - bd[:, :, 1:]], axis=2) for lvl, (ad, bd) in disc.items()}
+    shared = len({id(p) for p in truth}) == 1 or len(set(truth)) == 1  # one true plant: a matmul, 6x faster than einsum
+    step = {lvl: m[0].copy() if shared else np.ascontiguousarray(m.transpose(1, 2, 0)) for lvl, m in step.items()}
     radius = np.zeros(s)
     for lvl, (ad, bd) in disc.items():
         radius = np.maximum(radius, np.abs(np.linalg.eigvals(law.closed_loop(lvl, ad, bd))).max(axis=1))
@@ -310,14 +397,12 @@ def simulate_batch(kind: str, truth: Sequence[ActuatorParams], estimates: Sequen
     lim_t = np.array([p.torque_limit for p in truth])
     limit = np.minimum(lim_h, lim_t)  # the controller saturates, then the plant (limits >= 0)
 
-    w = np.zeros((6, s))  # [q; u + preload pair]: one einsum per step; starts at rest at 0 like simulate()
+    w = np.zeros((7, s))  # [q; u; c]: starts at rest at 0 like simulate()
     q = w[:4]
     phi = np.zeros((3, s))
-    c_t = c_h = np.zeros(s)
-    sum_e2, max_e, energy = np.zeros((2, s)), np.zeros((2, s)), np.zeros((2, s))
-    peak, at_limit, last_out = np.zeros(s), np.zeros(s), np.full(s, -1)
-    qs = np.empty((n + 1, 4, s)) if record else None
-    us = np.empty((n + 1, 2, s)) if record else None
+    acc = _Metrics(s, sched, settle_band, limit)
+    hist = np.empty((6, n + 1 if record else min(BLOCK, n + 1), s))  # [q; u] by row: the metrics read rows
+    first = 0  # stamp of hist[0]
     bits = int(sched.bits[0])
     with np.errstate(all="ignore"):  # a diverging sample overflows; it is flagged, not an error
         for k in range(n + 1):
@@ -326,34 +411,69 @@ def simulate_batch(kind: str, truth: Sequence[ActuatorParams], estimates: Sequen
                 if b != bits:
                     phi = _switch(bits, b, phi, q[0] - q[2])
                 bits = b
-                c_t, c_h = _preload(b, phi, gear_t, k0_t), _preload(b, phi, gear_h, k0_h)
-            e = q[0::2] - sched.position[k][:, None]
-            sum_e2 += e * e
-            ae = np.abs(e)
-            np.maximum(max_e, ae, out=max_e)
-            last_out[np.maximum(ae[0], ae[1]) > settle_band] = k
-            if record:
-                qs[k] = q
+                w[6] = _preload(b, phi, gear_t, k0_t)
+                c_h = _preload(b, phi, gear_h, k0_h)
+                if k:
+                    law.switch(b, c_h)
             qm = meas.measure(q, k)
             if k == 0:
-                law.start(b, qm)
-            u = law.torque(k, b, qm, q, c_h)
-            np.clip(u, -limit, limit, out=u)
-            # Energy by dvsa_sim.power's rule (the bag metrics' and simulate()'s): trapezoid of |u_k omega_k|.
-            energy += np.abs(u * q[1::2]) * (0.5 if k in (0, n) else 1.0)
-            if record:
-                us[k] = u
+                law.start(b, qm, c_h)
+            u = law.torque(k, b, qm)
+            np.minimum(u, limit, out=w[4:6])
+            np.maximum(w[4:6], -limit, out=w[4:6])
+            hist[:, k - first] = w[:6]
+            if k - first == hist.shape[1] - 1 or k == n:
+                acc.add(first, hist[:, :k - first + 1])
+                first = k + 1
             if k == n:  # the answer to the last stamp is never applied within the run
                 break
-            au = np.abs(u)
-            at_limit += np.maximum(au[0], au[1]) >= limit
-            np.maximum(peak, np.maximum(au[0], au[1]), out=peak)
-            w[4] = u[0] + c_t
-            w[5] = u[1] - c_t
-            w[:4] = np.einsum("ijs,js->is", step[b], w)
-    rms = np.sqrt(sum_e2 / (n + 1))
-    diverged = ~np.all(np.isfinite(max_e), axis=0) | (max_e.max(axis=0) > DIVERGED_ERROR)
-    return BatchResult(rms, max_e, energy * dt, peak, at_limit * dt, last_out, diverged, radius, qs, us)
+            w[:4] = step[b] @ w if shared else np.einsum("ijs,js->is", step[b], w)
+    qs, us = (hist[:4].transpose(1, 0, 2), hist[4:].transpose(1, 0, 2)) if record else (None, None)
+    return acc.result(radius, qs, us)
+
+
+class _Metrics:
+    """The figures of :class:`BatchResult`, taken in blocks of stamps (errors, energy, limits)."""
+
+    def __init__(self, s: int, sched: Schedule, band: float, limit: np.ndarray) -> None:
+        self.sched, self.band, self.limit, self.n = sched, band, limit, sched.steps
+        self.sum_e2, self.max_e, self.energy = np.zeros((2, s)), np.zeros((2, s)), np.zeros((2, s))
+        self.peak, self.at_limit, self.last_out = np.zeros(s), np.zeros(s), np.full(s, -1)
+
+    def add(self, first: int, block: np.ndarray) -> None:
+        """Stamps ``first ..`` of ``block`` (6, L, S): rows q (4) and u (2), a column per stamp."""
+        length, n = block.shape[1], self.n
+        ref = self.sched.position[first:first + length]
+        worst = None
+        for axis in (0, 1):
+            e = block[2 * axis] - ref[:, axis, None]
+            self.sum_e2[axis] += np.einsum("ls,ls->s", e, e)
+            np.abs(e, out=e)
+            np.maximum(self.max_e[axis], e.max(axis=0), out=self.max_e[axis])
+            worst = e if worst is None else np.maximum(worst, e, out=worst)
+        outside = worst > self.band
+        last = length - 1 - np.argmax(outside[::-1], axis=0)
+        self.last_out = np.where(outside.any(axis=0), first + last, self.last_out)
+        top = None
+        for axis in (0, 1):
+            u = block[4 + axis]
+            # Energy by dvsa_sim.power's rule (the bag metrics' and simulate()'s): trapezoid of |u_k omega_k|.
+            power = np.abs(u * block[1 + 2 * axis])
+            self.energy[axis] += power.sum(axis=0)
+            for i in {0, length - 1}:
+                if first + i in (0, n):
+                    self.energy[axis] -= 0.5 * power[i]
+            au = np.abs(u[:max(0, min(length, n - first))])  # the last stamp's answer is never applied
+            top = au if top is None else np.maximum(top, au, out=top)
+        self.at_limit += np.count_nonzero(top >= self.limit, axis=0)
+        np.maximum(self.peak, top.max(axis=0, initial=0.0), out=self.peak)
+
+    def result(self, radius: np.ndarray, qs: np.ndarray | None, us: np.ndarray | None) -> BatchResult:
+        dt = self.sched.dt
+        rms = np.sqrt(self.sum_e2 / (self.n + 1))
+        diverged = ~np.all(np.isfinite(self.max_e), axis=0) | (self.max_e.max(axis=0) > DIVERGED_ERROR)
+        return BatchResult(rms, self.max_e, self.energy * dt, self.peak, self.at_limit * dt, self.last_out,
+                           diverged, radius, qs, us)
 
 
 def _switch(old: int, new: int, phi: np.ndarray, deflection: np.ndarray) -> np.ndarray:

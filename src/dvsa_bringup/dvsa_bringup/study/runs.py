@@ -51,8 +51,9 @@ def models(study: Study, vals: dict[str, np.ndarray]) -> tuple[list[ActuatorPara
     """(truth, estimate) per sample: the plant with its non-ideal values; the controller's model ratios."""
     n = len(next(iter(vals.values())))
     truth, est = [], []
-    for j in range(n):
-        t = dataclasses.replace(study.plant, **{k: float(vals[k][j]) for k in NONIDEAL_PARAMETERS if k in vals})
+    nonideal = [k for k in NONIDEAL_PARAMETERS if k in vals]
+    for j in range(n):  # without non-ideal inputs every sample shares the one truth object
+        t = dataclasses.replace(study.plant, **{k: float(vals[k][j]) for k in nonideal}) if nonideal else study.plant
         ratios = {f: getattr(t, f) * float(vals[k][j]) for k, f in MODEL_PARAMETERS.items() if k in vals}
         truth.append(t)
         est.append(dataclasses.replace(t, **ratios))

@@ -23,7 +23,7 @@ from dvsa_sim.model import ActuatorParams
 
 from ..errors import DvsaBringupError
 
-FORMAT = 1  # bump when rows computed from the same study file would change
+FORMAT = 2  # bump when rows computed from the same study file would change
 MODEL_PARAMETERS = {"I_m": "motor_inertia", "I_L": "load_inertia", "B_m": "motor_damping",
                     "B_L": "load_damping", "K0": "k0"}
 """Study name -> ActuatorParams field of the controller's model (value: ratio to the truth)."""
