@@ -15,4 +15,4 @@ parameters:
 design: {type: sobol, base_samples: 1024}   # 1024 (5 + 2) = 7168 runs per controller
 success: {max_error_deg: 0.5}
 settle_band_deg: 0.05
-chunk_size: 512
+chunk_size: 1024   # 7 chunks per controller: a chunk steps 1024 runs at once

@@ -85,8 +85,13 @@ def connect(scheduler: str | None, workers: int, security=None, timeout: float =
             raise StudyError(f"--scheduler {scheduler}: no scheduler answered within {timeout:g} s ({exc}); give "
                              "a running scheduler's address, e.g. tcp://127.0.0.1:8786 or tls://host:8786, "
                              "or leave --scheduler out for a local cluster") from None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=40)
+    import dask
+
+    # No statistical profiler in the workers: its 10 ms stack sampling took ~15 % of a worker's CPU
+    # from the batched loops here (5.8 vs 5.0 CPU s for the Sobol' example on one worker).
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, silence_logs=40)
     return Client(cluster, set_as_default=False)
 
 
