@@ -66,3 +66,37 @@ def test_controllers_that_cannot_be_batched_run_scalar_in_the_same_study(tmp_pat
     scalar, batched = runs.run_chunk(s, 0, 0, 2), runs.run_chunk(s, 1, 0, 2)
     assert list(scalar["path"]) == ["scalar"] * 2 and list(batched["path"]) == ["batch"] * 2
     assert np.all(np.isnan(scalar["spectral_radius"])) and scalar["stable"].all()
+
+
+def test_a_samples_noise_is_the_plant_sensors_stream_for_its_noise_seed(study):
+    from dvsa_sim.plant import Sensor
+
+    sched = runs._schedule(study)
+    noise = sampling.noise(study, 3, 5, np.array([1e-4, 2e-4]), sched.steps)
+    for j, i in enumerate((3, 4)):
+        sensor = Sensor(0, [1e-4, 2e-4][j], sampling.noise_seed(study, i))
+        got = np.array([sensor.measure([0.0, 0.0], k) for k in range(sched.steps + 1)])
+        assert np.array_equal(got, noise[:, :, j])  # bit for bit: --verify replays it on the plant node
+
+
+def test_verify_picks_stable_runs_in_turn_and_writes_each_nodes_model(study, tmp_path):
+    import pandas as pd
+    import yaml
+
+    from dvsa_bringup.study import verify
+
+    rows = [runs.run_chunk(study, c, 0, 8) for c in (0, 1)]
+    df = pd.concat([pd.DataFrame(r) for r in rows], ignore_index=True)
+    df.loc[(df["controller"] == "ctc") & (df["sample"] == 3), "stable"] = False
+    pairs = verify.pick(study, df, 5)
+    assert pairs == verify.pick(study, df, 5) and [c for c, _ in pairs] == [0, 1, 0, 1, 0]
+    assert (1, 3) not in pairs and len(set(pairs)) == 5
+    path = verify.parameter_file(study, 1, 4, tmp_path / "p.yaml")
+    data = yaml.safe_load(path.read_text())
+    vals = sampling.values(study, 4, 5)
+    plant, model = data["/**/plant"]["ros__parameters"], data["/**/ctc_controller"]["ros__parameters"]
+    assert plant["k0"] == study.plant.k0 and model["k0"] == study.plant.k0 * vals["K0"][0]
+    assert plant["angle_noise"] == 1e-4 and plant["noise_seed"] == sampling.noise_seed(study, 4)
+    with pytest.raises(spec.StudyError, match="--verify must be >= 0"):
+        verify.check(study, -1)
+    assert verify.unsupported(study) == []

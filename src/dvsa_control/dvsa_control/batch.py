@@ -497,6 +497,7 @@ class MeasuredController:
 
     def __init__(self, inner: Any, dt: float, counts: int = 0, noise: np.ndarray | None = None) -> None:
         self.inner, self.dt, self.underactuated = inner, dt, getattr(inner, "underactuated", False)
+        self.preview_steps = getattr(inner, "preview_steps", 0)  # simulate() gives an MPC its preview through this
         self.meas = Measurement(None if not counts else np.array([float(counts)]),
                                 None if noise is None else np.asarray(noise)[:, :, None])
 

@@ -34,7 +34,8 @@ def _options(p: argparse.ArgumentParser) -> None:
                    help="finish a killed study: its run folder, or the newest one of this study")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verify", type=int, default=0, metavar="K",
-                   help="replay K runs through the ROS graph (not available yet: see report)")
+                   help="then replay K of the runs through the ROS graph in lockstep and report the largest "
+                        "difference of its joint_states from the study's result (target 1e-6 rad)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -89,15 +90,14 @@ def _run_dir(args: argparse.Namespace, study) -> Path:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from . import execute, report, sampling, spec, summary
+    from . import execute, report, sampling, spec, summary, verify
 
     study = spec.load(args.study_file)
     if args.workers < 0:
         raise StudyError(f"--workers must be >= 0 (0: run in this process), got {args.workers}")
     if args.scheduler and "://" not in args.scheduler:
         raise StudyError(f"--scheduler {args.scheduler!r}: give protocol://host:port, e.g. tcp://127.0.0.1:8786")
-    if args.verify:
-        raise StudyError("--verify needs the graph replay, not built yet (see the study README); run without it")
+    verify.check(study, args.verify)
     security = _security(args)
     client = None
     if args.scheduler or args.workers > 0:  # connect before any work: a bad scheduler stops here
@@ -126,6 +126,11 @@ def _run(args: argparse.Namespace) -> int:
     df.to_parquet(run_dir / "runs.parquet", index=False)
     result = summary.summarize(study, df)
     result["wall_s"], result["runs_computed"] = wall, computed
+    if args.verify:
+        result["verify"] = checked = verify.run(study, df, args.verify, run_dir)
+        print(f"verify: {checked['replayed']} runs on the ROS graph, largest angle difference "
+              f"{checked['max_angle_diff_rad']:.3g} rad (target <= {verify.TARGET:g}): "
+              f"{'ok' if checked['ok'] else 'FAILED'}" + (f"; {checked['note']}" if "note" in checked else ""))
     summary.write_summary(run_dir / "summary.json", result)
     figs = summary.figures(study, df, result, run_dir)
     rep = report.write(study, result, figs, run_dir)
@@ -133,4 +138,4 @@ def _run(args: argparse.Namespace) -> int:
     print(f"{computed} runs in {wall:.1f} s ({rate:,.0f} runs/s); table: {run_dir / 'runs.parquet'}; report: {rep}")
     for name, entry in result["controllers"].items():
         print(f"  {name}: success {100 * entry['success_rate']:.1f} %, stable {100 * entry['stable_rate']:.1f} %")
-    return 0
+    return 0 if not args.verify or result["verify"]["ok"] else 1

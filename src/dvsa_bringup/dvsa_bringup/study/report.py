@@ -59,7 +59,26 @@ def write(study: Study, summary: dict, figures: list[Path], out: Path) -> Path:
                 scale, unit = (math.degrees(1), " deg") if "error" in m else (1.0, "")
                 lines.append(f"| {name} | {m}{unit} | {scale * q['q05']:.4g} | {scale * q['q50']:.4g} | "
                              f"{scale * q['q95']:.4g} |")
+    if "verify" in summary:
+        lines += verify_section(summary["verify"])
     lines += [""] + [f"![{f.stem}]({f.name})" for f in figures] + [""]
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def verify_section(v: dict) -> list[str]:
+    """The ``--verify`` replays on the ROS graph: one row per run, the verdict first."""
+    lines = ["", "## The ROS graph replays the runs (--verify)", "",
+             f"{v['replayed']} runs replayed in lockstep on the graph (plant with the sample's truth and sensors, "
+             f"controller with its mismatched model): largest difference of the joint_states angles from the "
+             f"study's runs **{v['max_angle_diff_rad']:.3g} rad** (target <= {v['target_rad']:g} rad): "
+             f"{'agrees' if v['ok'] else 'DOES NOT AGREE'}." + (f" {v['note']}." if "note" in v else ""), "",
+             "| controller | sample | path | stamps | max angle diff [rad] | max velocity diff [rad/s] | |",
+             "|---|---|---|---|---|---|---|"]
+    for r in v["runs"]:
+        lines.append(f"| {r['controller']} | {r['sample']} | {r['path']} | {r['stamps']}"
+                     + (f" ({r['missing_stamps']} missing)" if r["missing_stamps"] else "")
+                     + f" | {r['max_angle_diff_rad']:.3g} | {r['max_velocity_diff_rad_s']:.3g} | "
+                     f"{'ok' if r['ok'] else 'FAILS'} |")
+    return lines

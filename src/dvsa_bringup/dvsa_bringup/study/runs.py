@@ -8,6 +8,7 @@ samples as arrays; any other controller ``make_controller`` knows runs through t
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 from dvsa_control import batch
@@ -70,29 +71,86 @@ def run_chunk(study: Study, controller: int, start: int, stop: int) -> dict[str,
         return _run_chunk(study, controller, start, stop)
 
 
-def _run_chunk(study: Study, controller: int, start: int, stop: int) -> dict[str, np.ndarray]:
+@dataclass(frozen=True)
+class Inputs:
+    """What samples ``start..stop-1`` run with: the sampled values, the (truth, estimate) models,
+    encoder counts (0: exact) and angle noise (steps+1, 2, S) [rad] or None, and which path."""
+
+    vals: dict[str, np.ndarray]
+    truth: list[ActuatorParams]
+    est: list[ActuatorParams]
+    counts: np.ndarray
+    noise: np.ndarray | None
+    batched: bool
+
+    def measurement(self) -> batch.Measurement:
+        return batch.Measurement(self.counts if np.any(self.counts > 0) else None, self.noise)
+
+
+def inputs(study: Study, controller: int, start: int, stop: int) -> Inputs:
     spec = study.controllers[controller]
     vals = sampling.values(study, start, stop)
     truth, est = models(study, vals)
-    sched = _schedule(study)
     n = stop - start
     sigma = vals.get("angle_noise", np.zeros(n))
     counts = vals.get("encoder_counts", np.zeros(n))
-    noise = sampling.noise(study, start, stop, sigma, sched.steps)
+    noise = sampling.noise(study, start, stop, sigma, _schedule(study).steps)
     nonideal = any(k in vals for k in NONIDEAL_PARAMETERS)
-    if not nonideal and batch.batchable(spec.kind, spec.options, study.plant):
-        meas = batch.Measurement(counts if np.any(counts > 0) else None, noise)
-        r = batch.simulate_batch(spec.kind, truth, est, sched, spec.options, meas, study.settle_band)
-        path = "batch"
+    batched = not nonideal and batch.batchable(spec.kind, spec.options, study.plant)
+    return Inputs(vals, truth, est, counts, noise, batched)
+
+
+def _run_chunk(study: Study, controller: int, start: int, stop: int) -> dict[str, np.ndarray]:
+    spec = study.controllers[controller]
+    inp = inputs(study, controller, start, stop)
+    sched = _schedule(study)
+    n = stop - start
+    if inp.batched:
+        r = batch.simulate_batch(spec.kind, inp.truth, inp.est, sched, spec.options, inp.measurement(),
+                                 study.settle_band)
     else:
-        r = _scalar(study, spec, truth, est, counts, noise)
-        path = "scalar"
+        r = _scalar(study, spec, inp)
     rows: dict[str, np.ndarray] = {
         "controller": np.array([spec.name] * n), "kind": np.array([spec.kind] * n),
-        "sample": np.arange(start, stop), "path": np.array([path] * n)}
-    rows.update({k: v.astype(float) for k, v in vals.items()})
+        "sample": np.arange(start, stop), "path": np.array(["batch" if inp.batched else "scalar"] * n)}
+    rows.update({k: v.astype(float) for k, v in inp.vals.items()})
     rows.update(figures(r, sched, study))
     return rows
+
+
+@dataclass(frozen=True)
+class Trace:
+    """One sample's run at every stamp k = 0..n: the true state q (n+1, 4) [theta_m, theta_m',
+    theta_L, theta_L'] and the angles its sensors report (n+1, 2) [motor, load] [rad]."""
+
+    q: np.ndarray
+    measured: np.ndarray
+    path: str
+
+
+def trace(study: Study, controller: int, index: int) -> Trace:
+    """Sample ``index`` of ``study.controllers[controller]`` alone, recorded (what its row summarizes)."""
+    from threadpoolctl import threadpool_limits
+
+    spec = study.controllers[controller]
+    inp = inputs(study, controller, index, index + 1)
+    sched = _schedule(study)
+    meas = inp.measurement()
+    with threadpool_limits(1), np.errstate(all="ignore"):
+        if inp.batched:
+            q = batch.simulate_batch(spec.kind, inp.truth, inp.est, sched, spec.options, meas, study.settle_band,
+                                     record=True).q
+        else:
+            ctrl = _measured(study, spec, inp, 0)
+            q = simulate(ctrl, trajectory(study), plan(study), study.scenario.duration, inp.truth[0], study.dt).q[:, :, None]
+    measured = np.stack([meas.measure(q[k], k)[0::2, 0] for k in range(q.shape[0])])
+    return Trace(q[:, :, 0], measured, "batch" if inp.batched else "scalar")
+
+
+def _measured(study: Study, spec, inp: Inputs, j: int) -> batch.MeasuredController:
+    """Sample j's controller (designed on its estimate) behind its sensors, for the scalar path."""
+    ctrl = make_controller(spec.kind, inp.est[j], study.dt, **spec.options)
+    return batch.MeasuredController(ctrl, study.dt, int(inp.counts[j]), None if inp.noise is None else inp.noise[:, :, j])
 
 
 def figures(r: batch.BatchResult, sched: batch.Schedule, study: Study) -> dict[str, np.ndarray]:
@@ -112,14 +170,13 @@ def figures(r: batch.BatchResult, sched: batch.Schedule, study: Study) -> dict[s
     return out
 
 
-def _scalar(study: Study, spec, truth, est, counts, noise) -> batch.BatchResult:
+def _scalar(study: Study, spec, inp: Inputs) -> batch.BatchResult:
     """The scalar path, sample by sample, reduced to the figures the batched path gives."""
-    sched = _schedule(study)
     traj, pl, dt = trajectory(study), plan(study), study.dt
     cols: dict[str, list] = {k: [] for k in ("rms", "max", "energy", "peak", "limit", "last", "div")}
+    truth, est = inp.truth, inp.est
     for j, (t, e) in enumerate(zip(truth, est)):
-        ctrl = make_controller(spec.kind, e, dt, **spec.options)
-        ctrl = batch.MeasuredController(ctrl, dt, int(counts[j]), None if noise is None else noise[:, :, j])
+        ctrl = _measured(study, spec, inp, j)
         with np.errstate(all="ignore"):
             res = simulate(ctrl, traj, pl, study.scenario.duration, t, dt)
         err = np.abs(res.error)

@@ -1,8 +1,10 @@
 """The samples of a study: the design matrix and each sample's own random streams.
 
-Sample ``i`` draws from ``SeedSequence(seed, spawn_key=(i, 0))`` (its Monte Carlo inputs) and
-``(i, 1)`` (its sensor noise), so any one sample replays alone from ``(seed, i)``, whatever the
-chunking (as Drake's MonteCarloSimulation keeps each sample's generator). Sobol' designs come
+Sample ``i`` draws from ``SeedSequence(seed, spawn_key=(i, 0))`` (its Monte Carlo inputs), and
+its sensor noise is the plant node's own stream for ``noise_seed`` = :func:`noise_seed` (drawn
+from ``(i, 1)``), so any one sample replays alone from ``(seed, i)``, whatever the chunking (as
+Drake's MonteCarloSimulation keeps each sample's generator), and on the ROS graph too
+(``dvsa study --verify``). Sobol' designs come
 from SALib (Saltelli's scheme, N (D + 2) rows without second order); grids are the product of
 two ``linspace``.
 """
@@ -14,8 +16,13 @@ from .spec import Distribution, Study
 
 
 def rng(study: Study, index: int, stream: int) -> np.random.Generator:
-    """Sample ``index``'s generator: stream 0 its inputs, stream 1 its sensor noise."""
+    """Sample ``index``'s generator: stream 0 its inputs (stream 1 gives its noise seed)."""
     return np.random.default_rng(np.random.SeedSequence(study.seed, spawn_key=(int(index), stream)))
+
+
+def noise_seed(study: Study, index: int) -> int:
+    """Sample ``index``'s sensor noise seed: the plant node's ``noise_seed`` parameter that replays it."""
+    return int(np.random.SeedSequence(study.seed, spawn_key=(int(index), 1)).generate_state(1)[0])
 
 
 def _draw(d: Distribution, g: np.random.Generator) -> float:
@@ -107,11 +114,12 @@ def values(study: Study, start: int, stop: int) -> dict[str, np.ndarray]:
 
 
 def noise(study: Study, start: int, stop: int, sigma: np.ndarray, steps: int) -> np.ndarray | None:
-    """Angle noise (steps+1, 2, S) [rad]: ``sigma`` times each sample's own standard normals."""
+    """Angle noise (steps+1, 2, S) [rad] of std ``sigma``: per sample the draws the plant node's
+    ``dvsa_sim.plant.Sensor`` makes with ``noise_seed`` (two a step, from step 0), bit for bit."""
     if not np.any(sigma > 0):
         return None
     out = np.zeros((steps + 1, 2, stop - start))
     for j, i in enumerate(range(start, stop)):
         if sigma[j] > 0:
-            out[:, :, j] = sigma[j] * rng(study, i, 1).standard_normal((steps + 1, 2))
+            out[:, :, j] = np.random.default_rng(noise_seed(study, i)).normal(0.0, sigma[j], (steps + 1, 2))
     return out
