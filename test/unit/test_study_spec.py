@@ -59,7 +59,26 @@ def test_unknown_distribution_lists_the_known_ones(tmp_path):
 
 def test_yaml_syntax_error_gives_the_line(tmp_path):
     msg = refused(tmp_path, GOOD.replace("design: {type: montecarlo, samples: 8}", "design: {type: montecarlo"))
-    assert "invalid YAML" in msg and "line" in msg
+    # Where the parser gave up (the next key) and where the unclosed mapping starts.
+    assert "line 9: invalid YAML" in msg and "flow mapping that starts on line 8" in msg
+    assert "line 7: invalid YAML" in refused(tmp_path, GOOD.replace("  I_m:", "\tI_m:"))
+
+
+def test_a_key_given_twice_is_refused_with_both_lines(tmp_path):
+    msg = refused(tmp_path, GOOD.replace("  I_m:", "  K0: 1.0\n  I_m:"))
+    assert "line 7, key 'K0': given twice (also on line 6)" in msg
+
+
+def test_a_distribution_without_dist_says_which_are_known(tmp_path):
+    msg = refused(tmp_path, GOOD.replace("{dist: uniform, low: 0.9, high: 1.1}", "{low: 0.9, high: 1.1}"))
+    assert "line 6" in msg and "K0 needs dist: one of uniform, normal, lognormal" in msg
+
+
+def test_a_bad_file_is_refused_by_the_command_before_any_work(tmp_path, capsys):
+    bad = write(tmp_path, GOOD.replace("low: 0.9, high: 1.1", "low: 1.2, high: 1.1"))
+    assert main(["--runs", str(tmp_path / "runs"), str(bad), "--workers", "2", "--no-progress"]) == 2
+    assert "line 6, key 'low'" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()  # no run folder, no cluster started
 
 
 def test_nonideal_effects_not_in_the_plant_yet_are_refused_as_such(tmp_path):
@@ -93,3 +112,8 @@ def test_unreachable_scheduler_is_refused_within_the_bounded_wait(tmp_path, caps
     assert code == 2 and "no scheduler answered within 2 s" in err
     assert time.monotonic() - start < 15  # 2 s wait plus imports; never the default unbounded retry
     assert not (tmp_path / "runs").exists()  # refused before any run folder or work
+
+
+def test_a_scheduler_address_without_protocol_is_refused_with_the_form(tmp_path, capsys):
+    code = main(["--runs", str(tmp_path / "runs"), str(write(tmp_path, GOOD)), "--scheduler", "127.0.0.1:8786"])
+    assert code == 2 and "give protocol://host:port, e.g. tcp://127.0.0.1:8786" in capsys.readouterr().err

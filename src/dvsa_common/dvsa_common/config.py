@@ -47,11 +47,21 @@ class _LinedLoader(yaml.SafeLoader):
     """Safe loader whose mappings are :class:`Lined`."""
 
 
+class _Duplicate(yaml.YAMLError):
+    """A key given twice in one mapping (plain YAML loading keeps the last one silently)."""
+
+    def __init__(self, key: Any, first: int, again: int) -> None:
+        super().__init__(f"key {key!r} on lines {first} and {again}")
+        self.key, self.first, self.again = key, first, again
+
+
 def _lined_mapping(loader: _LinedLoader, node: yaml.MappingNode) -> Lined:
     mapping = Lined()
     mapping.line = node.start_mark.line + 1
     for key_node, value_node in node.value:
         key = loader.construct_object(key_node)
+        if key in mapping.lines:
+            raise _Duplicate(key, mapping.lines[key], key_node.start_mark.line + 1)
         mapping[key] = loader.construct_object(value_node, deep=True)
         mapping.lines[key] = key_node.start_mark.line + 1
     return mapping
@@ -64,8 +74,9 @@ def read_yaml(path: str | os.PathLike[str], *, lined: bool = False, what: str = 
     """``yaml.safe_load`` of ``path``, with errors (ConfigError) that name the file and the line.
 
     ``lined``: every mapping is a :class:`Lined` (it knows the lines of its keys), for a reader
-    whose own errors name the line (scenario and study files). ``what`` names the file in the
-    "cannot read" error (e.g. ``"study file"``).
+    whose own errors name the line (scenario and study files); a key given twice in one mapping
+    is then an error naming both lines. ``what`` names the file in the "cannot read" error (e.g.
+    ``"study file"``).
     """
     path = Path(path)
     try:
@@ -74,10 +85,15 @@ def read_yaml(path: str | os.PathLike[str], *, lined: bool = False, what: str = 
         raise ConfigError(f"cannot read {what + ' ' if what else ''}{path}: {exc.strerror}") from None
     try:
         return yaml.load(text, Loader=_LinedLoader if lined else yaml.SafeLoader)  # noqa: S506 - safe loaders
+    except _Duplicate as exc:
+        raise ConfigError(f"{path} line {exc.again}, key {exc.key!r}: given twice (also on line {exc.first}); "
+                          "give each key once") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
+        mark, context = getattr(exc, "problem_mark", None), getattr(exc, "context_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}{where}: invalid YAML: {getattr(exc, 'problem', exc)}") from None
+        # Where the construct the parser was reading starts (an unclosed {...} is reported at the next key).
+        started = f" ({exc.context} that starts on line {context.line + 1})" if context and exc.context else ""
+        raise ConfigError(f"{path}{where}: invalid YAML: {getattr(exc, 'problem', exc)}{started}") from None
 
 
 def node_parameters(path: str | os.PathLike[str], node: str, namespace: str = NAMESPACE) -> dict[str, Any]:

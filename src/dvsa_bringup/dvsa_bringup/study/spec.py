@@ -265,6 +265,9 @@ def _distribution(name: str, body: Any, parent: Any, at: _Where) -> Distribution
         dist = Distribution("fixed", float(body))
     elif isinstance(body, dict):
         kind = body.get("dist")
+        if "dist" not in body:
+            raise at(body, name, f"{name} needs dist: one of {', '.join(DISTRIBUTIONS)} (or a plain number for a "
+                                 "fixed value)")
         if kind not in DISTRIBUTIONS:
             raise at(body, "dist", f"unknown distribution {kind!r} for {name}; valid: {', '.join(DISTRIBUTIONS)} "
                                    "(or a plain number for a fixed value)")
