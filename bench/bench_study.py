@@ -13,6 +13,8 @@
 Every figure is wall time, and beside it the CPU seconds the work took (this process's, or
 the workers' own): on a host shared with other jobs the wall figures only hold when the load
 average (printed) is below the number of cores, while runs per CPU second show the code's rate.
+The stages run ``--rounds`` times (3), interleaved, and the best round of each is shown (the
+JSON keeps every round).
 """
 from __future__ import annotations
 
@@ -91,9 +93,14 @@ def breakdown(study, size: int) -> dict[str, float]:
     return {"design": design, "radius": radius, "loop": total - design - radius, "total": total}
 
 
+def best(clocks: list[Clock]) -> Clock:
+    return min(clocks, key=lambda c: c.wall)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--base-samples", type=int, default=1024)
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of every stage, interleaved; the best is shown")
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
     study = spec.load(ROOT / "config" / "studies" / "mismatch-sobol.yaml")
@@ -102,33 +109,44 @@ def main() -> None:
     total = n * len(study.controllers)
     size = min(study.chunk_size, n)
     out: dict = {"runs_per_controller": n, "controllers": [c.name for c in study.controllers],
-                 "chunk_size": study.chunk_size, "cores": os.cpu_count(), "load_start": load()}
+                 "chunk_size": study.chunk_size, "cores": os.cpu_count(), "rounds": a.rounds, "load_start": load()}
 
     runs.run_chunk(study, 0, 0, 8)  # warm the per-process caches (reference table, Sobol' matrix)
-    per_worker = {}
-    for ci, c in enumerate(study.controllers):
-        with Clock() as clock:
-            runs.run_chunk(study, ci, 0, size)
-        per_worker[c.name] = {"runs_per_s": size / clock.wall, "runs_per_cpu_s": size / clock.cpu, "load": clock.load}
-    out["one_worker"] = per_worker
-    out["lqr_chunk_cpu_s"] = breakdown(study, size)
-
-    stages = {"in_process": timed_study(study, None)}
-    for workers in (1, 2):
-        start = time.perf_counter()
-        client = execute.connect(None, workers)
-        try:
+    clients = {}
+    try:
+        for workers in (1, 2):
+            start = time.perf_counter()
+            clients[workers] = client = execute.connect(None, workers)
             client.wait_for_workers(workers, timeout=120)
             out[f"dask_{workers}_startup_s"] = time.perf_counter() - start
             client.run(runs.run_chunk, study, 0, 0, 8)  # warm each worker's caches, as above
-            stages[f"dask_{workers}"] = timed_study(study, client)
-        finally:
+        # Interleaved rounds: a burst of the other jobs on this host hits one round, not one stage.
+        chunk: dict[str, list[Clock]] = {c.name: [] for c in study.controllers}
+        stages: dict[str, list[Clock]] = {"in_process": [], "dask_1": [], "dask_2": []}
+        for _ in range(a.rounds):
+            for ci, c in enumerate(study.controllers):
+                with Clock() as clock:
+                    runs.run_chunk(study, ci, 0, size)
+                chunk[c.name].append(clock)
+            stages["in_process"].append(timed_study(study, None))
+            for workers, client in clients.items():
+                stages[f"dask_{workers}"].append(timed_study(study, client))
+    finally:
+        for client in clients.values():
             cluster = client.cluster
             client.close()
             cluster.close()
-    for k, c in stages.items():
-        out[k] = {"wall_s": c.wall, "cpu_s": c.cpu, "load": c.load}
-    d1, d2, local = stages["dask_1"], stages["dask_2"], stages["in_process"]
+    per_worker = {}
+    for name, clocks in chunk.items():
+        c = best(clocks)
+        per_worker[name] = {"runs_per_s": size / c.wall, "runs_per_cpu_s": size / c.cpu, "load": c.load,
+                            "all_runs_per_s": [size / x.wall for x in clocks]}
+    out["one_worker"] = per_worker
+    out["lqr_chunk_cpu_s"] = breakdown(study, size)
+    for k, clocks in stages.items():
+        c = best(clocks)
+        out[k] = {"wall_s": c.wall, "cpu_s": c.cpu, "load": c.load, "all_wall_s": [x.wall for x in clocks]}
+    d1, d2, local = (best(stages[k]) for k in ("dask_1", "dask_2", "in_process"))
     out["speedup_2_vs_1"] = d1.wall / d2.wall
     out["dask_1_vs_in_process"] = d1.wall / local.wall
     out["dask_1_vs_in_process_cpu"] = d1.cpu / local.cpu
@@ -139,12 +157,13 @@ def main() -> None:
     def cell(c: Clock) -> str:
         return f"{c.wall:.1f} s ({c.cpu:.1f} CPU s, load {c.load:.1f})"
 
-    rows = [(f"load average at start (1 min; {os.cpu_count()} cores)", f"{out['load_start']:.1f}", "")]
+    rows = [(f"load average at start (1 min; {os.cpu_count()} cores); best of {a.rounds} rounds",
+             f"{out['load_start']:.1f}", "")]
     rows += [(f"{k} runs/s per worker (3.5 s runs, design incl., {size}/chunk)",
               f"{v['runs_per_s']:,.0f} ({v['runs_per_cpu_s']:,.0f}/CPU s, load {v['load']:.1f})", ">= 2000")
              for k, v in per_worker.items()]
     b = out["lqr_chunk_cpu_s"]
-    rows += [(f"  lqr chunk CPU: design / radius / loop [s]",
+    rows += [("  lqr chunk CPU: design / radius / loop [s]",
               f"{b['design']:.2f} / {b['radius']:.2f} / {b['loop']:.2f}", "")]
     rows += [(f"Sobol' 5 params x {a.base_samples} ({total} runs), in process", cell(local), "<= 30 s" if full else ""),
              ("  on Dask, 1 worker", cell(d1), ""),

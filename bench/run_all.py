@@ -93,10 +93,14 @@ def recording_rows(r: dict) -> list[Row]:
             for name, c in r["choices"].items()]
 
 
+def study_rows(r: dict) -> list[Row]:
+    return [tuple(row) for row in r["rows"]]  # bench_study prints its figures beside the targets itself
+
+
 EXTRACT: dict[str, Callable[[Any], list[Row]]] = {
     "bench_plant": plant_rows, "bench_graph": graph_rows, "bench_fidelity": fidelity_rows,
     "bench_estimator": estimator_rows, "bench_identification": identification_rows, "bench_control": control_rows,
-    "bench_recording": recording_rows}
+    "bench_recording": recording_rows, "bench_study": study_rows}
 
 
 def main() -> None:
@@ -112,6 +116,7 @@ def main() -> None:
         "bench_identification": ["--no-sweep"] if a.quick else [],
         "bench_control": [],
         "bench_recording": ["--seconds", "10" if a.quick else "30"],
+        "bench_study": ["--rounds", "1" if a.quick else "3"],
     }
     summary: dict[str, Any] = {"when": datetime.now(timezone.utc).isoformat()}
     rows: list[tuple[str, str, str, str]] = []

@@ -21,6 +21,16 @@ from .runs import run_chunk
 from .spec import Study, StudyError
 
 CONNECT_TIMEOUT = 10.0  # s: an unreachable scheduler is refused after this, before any work
+WORKER_CONFIG = {
+    # The nanny's MALLOC_TRIM_THRESHOLD_=65536 also fixes glibc's mmap threshold, so every array
+    # of >= 128 KiB the batched loop allocates was a fresh mmap: 1e6 page faults and +50 % CPU
+    # for the Sobol' example (4.6 vs 3.0 CPU s in one process with the variable set). glibc's own
+    # dynamic thresholds instead.
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # The statistical profiler's 10 ms stack sampling: ~15 % of a worker's CPU here.
+    "distributed.worker.profile.enabled": False,
+}
+"""dask config of the local cluster's workers (for your own ``dask worker``: the same keys)."""
 
 
 @dataclass(frozen=True)
@@ -87,9 +97,7 @@ def connect(scheduler: str | None, workers: int, security=None, timeout: float =
                              "or leave --scheduler out for a local cluster") from None
     import dask
 
-    # No statistical profiler in the workers: its 10 ms stack sampling took ~15 % of a worker's CPU
-    # from the batched loops here (5.8 vs 5.0 CPU s for the Sobol' example on one worker).
-    with dask.config.set({"distributed.worker.profile.enabled": False}):
+    with dask.config.set(WORKER_CONFIG):
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                dashboard_address=None, silence_logs=40)
     return Client(cluster, set_as_default=False)
