@@ -132,7 +132,7 @@ def main() -> None:
             for workers, client in clients.items():
                 stages[f"dask_{workers}"].append(timed_study(study, client))
     finally:
-        for client in clients.values():
+        for client in reversed(list(clients.values())):  # newest first: each restores the log levels it silenced
             cluster = client.cluster
             client.close()
             cluster.close()
