@@ -182,7 +182,7 @@ def _servo_gains(estimates, bits, dt, q_weight, r_weight) -> tuple[np.ndarray, n
 
 @dataclass(frozen=True)
 class Measurement:
-    """Sensor model of the plant node's ``_measure``: angles quantized to 2 pi / counts, plus white noise.
+    """Sensor model of the plant's ``dvsa_sim.plant.Sensor``: angles quantized to 2 pi / counts, plus white noise.
 
     ``counts`` (S,) 0 means no quantization; ``noise`` (n+1, 2, S) is the angle noise [rad] added
     at each stamp (std times standard normals drawn per sample), or None. Velocities are exact.
@@ -191,14 +191,21 @@ class Measurement:
     counts: np.ndarray | None = None
     noise: np.ndarray | None = None
 
+    def __post_init__(self) -> None:
+        # Per step only the rounding: the resolutions (the Sensor's 2 pi / counts) once.
+        on = None if self.counts is None else np.asarray(self.counts) > 0
+        res = None if on is None else np.where(on, 2 * np.pi / np.maximum(self.counts, 1), 1.0)
+        object.__setattr__(self, "_res", res)
+        object.__setattr__(self, "_some_exact", on is not None and not on.all())
+        object.__setattr__(self, "_on", on)
+
     def measure(self, q: np.ndarray, k: int) -> np.ndarray:
-        if self.counts is None and self.noise is None:
+        if self._res is None and self.noise is None:
             return q
         qm = q.copy()
-        if self.counts is not None:
-            res = np.where(self.counts > 0, 2 * np.pi / np.maximum(self.counts, 1), 1.0)
-            quantized = np.round(q[0::2] / res) * res
-            qm[0::2] = np.where(self.counts > 0, quantized, q[0::2])
+        if self._res is not None:
+            quantized = np.round(q[0::2] / self._res) * self._res
+            qm[0::2] = np.where(self._on, quantized, q[0::2]) if self._some_exact else quantized
         if self.noise is not None:
             qm[0::2] += self.noise[k]
         return qm

@@ -118,8 +118,8 @@ def noise(study: Study, start: int, stop: int, sigma: np.ndarray, steps: int) ->
     ``dvsa_sim.plant.Sensor`` makes with ``noise_seed`` (two a step, from step 0), bit for bit."""
     if not np.any(sigma > 0):
         return None
-    out = np.zeros((steps + 1, 2, stop - start))
+    out = np.zeros((stop - start, steps + 1, 2))  # a sample's draws contiguous: 5x faster to fill
     for j, i in enumerate(range(start, stop)):
         if sigma[j] > 0:
-            out[:, :, j] = np.random.default_rng(noise_seed(study, i)).normal(0.0, sigma[j], (steps + 1, 2))
-    return out
+            out[j] = np.random.default_rng(noise_seed(study, i)).normal(0.0, sigma[j], (steps + 1, 2))
+    return out.transpose(1, 2, 0)
