@@ -10,9 +10,10 @@
    last row written; cluster start-up printed apart);
 3. the ratios: 2 workers / 1 worker, and Dask 1 worker / in-process.
 
-Every figure is wall time, and beside it the CPU seconds the work took (this process's, or
-the workers' own): on a host shared with other jobs the wall figures only hold when the load
-average (printed) is below the number of cores, while runs per CPU second show the code's rate.
+Every figure is wall time, and beside it the CPU seconds the work took (this process's, and on
+Dask the workers' too): on a host shared with other jobs the wall figures only hold when the load
+average (printed) is below the number of cores, while runs per CPU second show the code's rate
+and 2 x CPU(1 worker) / CPU(2 workers) the speed-up two free cores would give.
 The stages run ``--rounds`` times (3), interleaved, and the best round of each is shown (the
 JSON keeps every round).
 """
@@ -41,15 +42,14 @@ def load() -> float:
 
 
 class Clock:
-    """Wall and CPU seconds of a block: this process's CPU, or (with ``client``) its workers' summed."""
+    """Wall and CPU seconds of a block: this process's CPU, plus (with ``client``) its workers'."""
 
     def __init__(self, client=None) -> None:
         self.client = client
 
     def _cpu(self) -> float:
-        if self.client is None:
-            return time.process_time()
-        return sum(self.client.run(time.process_time).values())
+        workers = sum(self.client.run(time.process_time).values()) if self.client is not None else 0.0
+        return time.process_time() + workers  # this process: the scheduler and client too, on Dask
 
     def __enter__(self) -> "Clock":
         self.load_before, self.cpu0, self.t0 = load(), self._cpu(), time.perf_counter()
@@ -148,6 +148,8 @@ def main() -> None:
         out[k] = {"wall_s": c.wall, "cpu_s": c.cpu, "load": c.load, "all_wall_s": [x.wall for x in clocks]}
     d1, d2, local = (best(stages[k]) for k in ("dask_1", "dask_2", "in_process"))
     out["speedup_2_vs_1"] = d1.wall / d2.wall
+    # What 2 free cores would give: the work of 1 worker spread over 2, after the CPU the second adds.
+    out["speedup_2_vs_1_cpu_bound"] = 2 * d1.cpu / d2.cpu
     out["dask_1_vs_in_process"] = d1.wall / local.wall
     out["dask_1_vs_in_process_cpu"] = d1.cpu / local.cpu
     out["load_end"] = load()
@@ -171,6 +173,7 @@ def main() -> None:
              ("  local cluster start-up, 1 / 2 workers [s]",
               f"{out['dask_1_startup_s']:.1f} / {out['dask_2_startup_s']:.1f}", ""),
              ("2 workers / 1 worker speed-up (wall)", f"{out['speedup_2_vs_1']:.2f}x", ">= 1.7x"),
+             ("  on 2 free cores (2 x CPU s of 1 worker / CPU s of 2)", f"{out['speedup_2_vs_1_cpu_bound']:.2f}x", ""),
              ("Dask 1 worker / in-process (wall; CPU)",
               f"{out['dask_1_vs_in_process']:.2f}; {out['dask_1_vs_in_process_cpu']:.2f}", "<= 1.15"),
              ("load average at end", f"{out['load_end']:.1f}", "")]
