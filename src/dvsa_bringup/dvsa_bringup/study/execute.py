@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
@@ -20,6 +21,16 @@ from .runs import run_chunk
 from .spec import Study, StudyError
 
 CONNECT_TIMEOUT = 10.0  # s: an unreachable scheduler is refused after this, before any work
+WORKER_CONFIG = {
+    # The nanny's MALLOC_TRIM_THRESHOLD_=65536 also fixes glibc's mmap threshold, so every array
+    # of >= 128 KiB the batched loop allocates was a fresh mmap: 1e6 page faults and +50 % CPU
+    # for the Sobol' example (4.6 vs 3.0 CPU s in one process with the variable set). glibc's own
+    # dynamic thresholds instead.
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # The statistical profiler's 10 ms stack sampling: ~15 % of a worker's CPU here.
+    "distributed.worker.profile.enabled": False,
+}
+"""dask config of the local cluster's workers (for your own ``dask worker``: the same keys)."""
 
 
 @dataclass(frozen=True)
@@ -84,8 +95,11 @@ def connect(scheduler: str | None, workers: int, security=None, timeout: float =
             raise StudyError(f"--scheduler {scheduler}: no scheduler answered within {timeout:g} s ({exc}); give "
                              "a running scheduler's address, e.g. tcp://127.0.0.1:8786 or tls://host:8786, "
                              "or leave --scheduler out for a local cluster") from None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=40)
+    import dask
+
+    with dask.config.set(WORKER_CONFIG):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, silence_logs=40)
     return Client(cluster, set_as_default=False)
 
 
@@ -100,8 +114,14 @@ def execute(study: Study, store: ChunkStore, client=None,
         return sum(c.stop - c.start for c in todo)
     from distributed import as_completed
 
-    [study_f] = client.scatter([study], broadcast=True)
-    keys = [f"dvsa-study-{c.file(study)[:-8]}" for c in todo]
+    # Keys of this call alone. scatter's default key is the study's hash: a second run of the same
+    # study on one client (a bench, a notebook) re-scattered under the old key while the release
+    # of the previous call's future was still on its way, and the scheduler then dropped the
+    # fresh copy and cancelled every chunk ("lost dependencies"; dask/distributed#8576). The
+    # chunk tasks take the same token so no call ever shares a key with an earlier one.
+    token = uuid.uuid4().hex[:8]
+    [study_f] = client.scatter([study], broadcast=True, hash=False)
+    keys = [f"dvsa-study-{c.file(study)[:-8]}-{token}" for c in todo]
     futures = client.map(run_chunk, [study_f] * len(todo), [c.controller for c in todo],
                          [c.start for c in todo], [c.stop for c in todo], key=keys, retries=2)
     by_key = dict(zip(keys, todo))

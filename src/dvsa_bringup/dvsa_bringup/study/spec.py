@@ -23,7 +23,7 @@ from dvsa_sim.model import ActuatorParams
 
 from ..errors import DvsaBringupError
 
-FORMAT = 1  # bump when rows computed from the same study file would change
+FORMAT = 2  # bump when rows computed from the same study file would change
 MODEL_PARAMETERS = {"I_m": "motor_inertia", "I_L": "load_inertia", "B_m": "motor_damping",
                     "B_L": "load_damping", "K0": "k0"}
 """Study name -> ActuatorParams field of the controller's model (value: ratio to the truth)."""
@@ -265,6 +265,9 @@ def _distribution(name: str, body: Any, parent: Any, at: _Where) -> Distribution
         dist = Distribution("fixed", float(body))
     elif isinstance(body, dict):
         kind = body.get("dist")
+        if "dist" not in body:
+            raise at(body, name, f"{name} needs dist: one of {', '.join(DISTRIBUTIONS)} (or a plain number for a "
+                                 "fixed value)")
         if kind not in DISTRIBUTIONS:
             raise at(body, "dist", f"unknown distribution {kind!r} for {name}; valid: {', '.join(DISTRIBUTIONS)} "
                                    "(or a plain number for a fixed value)")
