@@ -13,15 +13,13 @@ import threading
 import time
 from typing import Any, Callable
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from dvsa_common import diagnostics, names, qos
-from dvsa_common.rosutil import from_ns, run_node
-from dvsa_interfaces.msg import ActuatorState, ClutchState
+from dvsa_common.rosutil import run_node
+from dvsa_interfaces.msg import ClutchState
 from dvsa_interfaces.srv import Clamp, ResetState
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from . import plant_msgs, plant_params, plant_status
@@ -29,8 +27,8 @@ from .clutch import plan_from_message
 from .deadline import DeadlineScheduler
 from .errors import DvsaInputError
 from .lockstep import LockstepWatch
-from .model import JOINTS
 from .plant import Event, log_events
+from .plant_outputs import PlantOutputs
 from .realtime import RealtimeStepper
 
 
@@ -52,10 +50,7 @@ class PlantNode(Node):
         self.watch = LockstepWatch(self.ANNOUNCE_PERIOD, s.lockstep_timeout, time.monotonic())
         self.stepper: RealtimeStepper | None = None
 
-        self._clock_pub = self.create_publisher(Clock, names.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
-        self._state_pub = self.create_publisher(ActuatorState, names.ACTUATOR_STATE, qos.STREAM)
-        self._joint_pub = self.create_publisher(JointState, names.JOINT_STATES, qos.STREAM)
-        self._joint_msg, self._state_msg, self._clock_msg = JointState(name=list(JOINTS)), ActuatorState(), Clock()
+        self.outputs = PlantOutputs(self, self.mode == "lockstep")
         self.create_subscription(JointState, names.TORQUE_COMMAND, self._on_command, qos.COMMAND)
         self.create_subscription(ClutchState, names.CLUTCH_STATE, self._on_clutch_state, qos.LATCHED)
         self.create_service(Clamp, names.CLAMP, self._on_clamp)
@@ -83,8 +78,6 @@ class PlantNode(Node):
         """One plant step with the held command (or zero), then publish the new state."""
         self._log(self.plant.step())
         self._publish()
-        if self.plant.at_end:
-            self.get_logger().info(f"lockstep_end: holding the state at t = {self.plant.stamp_ns * 1e-9:.3f} s")
 
     def _on_parameters_set(self, parameters: list[Any]) -> None:
         for p in parameters:
@@ -96,18 +89,7 @@ class PlantNode(Node):
     def _publish(self, announce: bool = False) -> None:
         if not announce:
             self._log(self.watch.new_state(time.monotonic(), self.plant.stamp_ns))
-        s = self.plant.snapshot()
-        stamp = from_ns(self.plant.stamp_ns, Time())
-        # Serializing for nobody costs a third of a lockstep step: skip topics without subscribers.
-        if self._clock_pub is not None and self._clock_pub.get_subscription_count():
-            self._clock_msg.clock = stamp
-            self._clock_pub.publish(self._clock_msg)
-        sch = self.stepper.scheduler if self.stepper is not None else None
-        plant_msgs.fill_actuator_state(self._state_msg, stamp, s, self.plant.tripped, sch.late_steps if sch else 0,
-                                       sch.skipped_steps if sch else 0, self.rejected)
-        if self._state_pub.get_subscription_count():
-            self._state_pub.publish(self._state_msg)
-        self._joint_pub.publish(plant_msgs.fill_joint_state(self._joint_msg, stamp, self.plant.measured_position(s), s))
+        self.outputs.publish(self.plant, self.stepper.scheduler if self.stepper is not None else None, self.rejected)
         now = time.monotonic()
         self.watch.sent(now)
         if not announce:
@@ -147,7 +129,7 @@ class PlantNode(Node):
         if (command := self._take("torque_command", plant_msgs.command, msg)) is None:
             return
         with self._lock:
-            if self.plant.lockstep and self._joint_pub.get_subscription_count() < self.min_subscribers:
+            if self.plant.lockstep and self.outputs.joint_subscribers() < self.min_subscribers:
                 return  # the waiting state is announced again until everyone is matched
             taken, events = self.plant.offer_command(*command, time.monotonic())
             if self.plant.lockstep and taken:  # it stepped: publish the new state
