@@ -96,7 +96,7 @@ def test_changes_show_in_the_state(graph: Path) -> None:
     trajectory.write_text("joint_names: [load, motor]\npoints:\n  - positions: [0.0, 0.0]\n"
                           "    time_from_start: {sec: 0, nanosec: 300000000}\n")
     release, switch, reset, back = dvsa(
-        ("release", "--timeout", WAIT), ("stiffness", "schedule", "5@0.5", "--relative", "--timeout", WAIT),
+        ("release", "--timeout", WAIT), ("stiffness", "schedule", "5@1.0", "--relative", "--timeout", WAIT),
         ("reset", "--to", "1", "1", "--timeout", WAIT), ("reference", str(trajectory), "--timeout", WAIT))
     assert "/dvsa/plant/clamp: clamped: none" in ok(release)
     assert re.search(r"scheduled 5 at \d+\.\d+ s \(graph time now", ok(switch)), switch.stdout
@@ -104,7 +104,7 @@ def test_changes_show_in_the_state(graph: Path) -> None:
     assert "reference sent to /dvsa/lqr_controller: load 0.000 deg, motor 0.000 deg in 0.3 s" in ok(back)
     rows = ok(dvsa(("state", "--follow", "--count", "3", "--rate", "5", "--timeout", WAIT))[0]).splitlines()
     assert rows[0].startswith("graph time") and len(rows) == 5, rows
-    # bits 5 is in force (the switch was due 0.5 s after it was asked), no joint clamped, desired back at 0.
+    # bits 5 is in force (the switch was due 1 s after it was asked), no joint clamped, desired back at 0.
     assert all(row.split()[2] == "5" and "clamped" not in row for row in rows[2:]), rows
     assert float(rows[-1].split()[4]) == float(rows[-1].split()[6]) == 0.0, rows
 

@@ -196,6 +196,10 @@ def set_stiffness(graph: GraphClient, bits: int) -> None:
 def schedule_stiffness(graph: GraphClient, switches: Sequence[str], relative: bool) -> None:
     now = None
     if relative:
+        # "Now" is when the request can go out: the clutch manager's service found first (a fresh
+        # process may take most of a second to discover it on a loaded host).
+        client = graph.sup.client(ScheduleStiffness, names.SCHEDULE_STIFFNESS)
+        graph.need(client.service_is_ready, f"service {names.NAMESPACE}/{names.SCHEDULE_STIFFNESS}")
         plant = graph.newest(names.ACTUATOR_STATE, ActuatorState)
         graph.need(lambda: plant() is not None, f"topic {names.NAMESPACE}/{names.ACTUATOR_STATE} "
                    "(the plant's state: which clock the graph runs on)")
