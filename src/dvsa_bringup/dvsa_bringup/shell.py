@@ -331,13 +331,22 @@ def record(graph: GraphClient, args: argparse.Namespace) -> None:
         node = RecorderNode(cli_args=["--ros-args", "-r", f"__node:=dvsa_record_{os.getpid()}",
                                       "--params-file", str(default_parameter_file()),
                                       *(a for k, v in chosen.items() for a in ("-p", f"{k}:={v}"))])
-        end.append(time.monotonic() + (args.duration if args.duration is not None else float("inf")))
+        made.append(node)
         compression = node.get_parameter("compression").value
         _say(f"recording to {bag} ({args.storage}, compression {compression}); "
              + (f"{args.duration:g} s" if args.duration else "Ctrl-C stops"))
         return node
 
-    code = run_node(recorder, ["dvsa"], until=lambda: bool(end) and time.monotonic() >= end[0])
+    made: list[RecorderNode] = []
+
+    def done() -> bool:
+        # --duration counts from when this recorder sees the plant's joint_states publisher: a fresh
+        # process may take a second to discover it, and those seconds would be missing from the bag.
+        if not end and made and made[0].count_publishers(f"{names.NAMESPACE}/{names.JOINT_STATES}") > 0:
+            end.append(time.monotonic() + (args.duration if args.duration is not None else float("inf")))
+        return bool(end) and time.monotonic() >= end[0]
+
+    code = run_node(recorder, ["dvsa"], until=done)
     if code != 0:
         raise verbs.Refused(f"the recorder stopped with code {code} (its error is above)")
     _say(verbs.bag_info_text(bag_info(bag)))
